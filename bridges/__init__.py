@@ -1,0 +1,1 @@
+"""Transports: MAVLink autopilot adapters and Zenoh state links."""

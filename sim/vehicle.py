@@ -1,0 +1,158 @@
+"""In-process simulated vehicles: the holding-mode autopilot model (4.2)-(4.3) and the
+unicycle, wrapped as a :class:`~uavform.autopilot.HoldingAutopilot` for lockstep runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uavform.autopilot import AutopilotMode
+from uavform.errors import InvalidValueError
+from uavform.models import HoldingParams, HoldingStep
+from uavform.types import (
+    NO_SATURATION,
+    HoldCommand,
+    Saturation,
+    VehicleKind,
+    VehicleLimits,
+    VehicleState,
+    require_finite,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class InitialState:
+    """Where a simulated vehicle starts."""
+
+    north_m: float
+    east_m: float
+    alt_m: float
+    heading_rad: float
+    speed_mps: float
+    turn_rate_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+
+
+class SimVehicle:
+    """A holding-mode autopilot model (or unicycle) advanced in lockstep.
+
+    The autopilot clips each command to ``limits`` (speed range, |turn rate|) and slews
+    its altitude reference at no more than the climb/sink limits, as a real autopilot's
+    altitude governor does; ``send`` reports which channels it clipped.
+    """
+
+    def __init__(
+        self,
+        kind: VehicleKind,
+        initial: InitialState,
+        limits: VehicleLimits,
+        params: HoldingParams,
+        dt_s: float,
+        substeps: int = 1,
+        t0_s: float = 0.0,
+    ) -> None:
+        self.kind = kind
+        self.limits = limits
+        self.params = params
+        self._stepper = HoldingStep(params, dt_s, substeps)
+        self.dt_s = dt_s
+        if not limits.min_speed_mps <= initial.speed_mps <= limits.max_speed_mps:
+            raise InvalidValueError(
+                "initial.speed_mps",
+                initial.speed_mps,
+                f"within the vehicle's speed limits [{limits.min_speed_mps}, "
+                f"{limits.max_speed_mps}]",
+            )
+        self._t0_s = t0_s
+        self._k = 0
+        self.t_s = t0_s
+        self._x = (
+            initial.north_m,
+            initial.east_m,
+            initial.heading_rad,
+            initial.speed_mps,
+            initial.turn_rate_rad_s,
+            initial.alt_m,
+            0.0,
+        )
+        self._cmd = HoldCommand(initial.speed_mps, initial.turn_rate_rad_s, initial.alt_m)
+        self._alt_ref = initial.alt_m
+        self._prev_v = initial.speed_mps
+        self._prev_w = initial.turn_rate_rad_s
+        self.last_saturation = NO_SATURATION
+        self._alt_saturated = False
+        self._state: VehicleState | None = None
+
+    # -- HoldingAutopilot -----------------------------------------------------------
+    @property
+    def mode(self) -> AutopilotMode:
+        return AutopilotMode.HOLD
+
+    @property
+    def link_alive(self) -> bool:
+        return True
+
+    def send(self, cmd: HoldCommand) -> Saturation:
+        clipped, sat = self.limits.clamp(cmd)
+        if self._alt_saturated:
+            sat = Saturation.of(sat.speed, sat.turn_rate, True)
+        self._cmd = clipped
+        self.last_saturation = sat
+        self._state = None
+        return sat
+
+    @property
+    def command(self) -> HoldCommand:
+        """The command in force (after clipping)."""
+        return self._cmd
+
+    def latest_state(self) -> VehicleState:
+        if self._state is not None:
+            return self._state
+        n, e, psi, v, w, h, hd = self._x
+        p = self.params
+        if p.tau_speed_s > 0.0:
+            vdot = (self._cmd.speed_mps - v) / p.tau_speed_s
+        else:
+            vdot = (v - self._prev_v) / self.dt_s
+        if p.tau_turn_s > 0.0:
+            wdot = (self._cmd.turn_rate_rad_s - w) / p.tau_turn_s
+        else:
+            wdot = (w - self._prev_w) / self.dt_s
+        self._state = VehicleState(self.t_s, n, e, h, psi, v, w, hd, vdot, wdot)
+        return self._state
+
+    def set_heading(self, heading_rad: float) -> None:
+        """Re-orient the vehicle instantly (scripted reference perturbations, §6.5.1)."""
+        from uavform.types import wrap_pi
+
+        x = list(self._x)
+        x[2] = wrap_pi(heading_rad)
+        self._x = tuple(x)
+        self._state = None
+
+    # -- lockstep -----------------------------------------------------------------
+    def advance(self) -> None:
+        """Advance one period ``dt_s`` with the command in force."""
+        dt = self.dt_s
+        cmd = self._cmd
+        lim = self.limits
+        if self.kind is VehicleKind.UNICYCLE:
+            rate = 0.0  # a ground vehicle keeps its altitude
+            self._alt_ref = self._x[5]
+        else:
+            want = (cmd.alt_m - self._alt_ref) / dt
+            rate = min(max(want, -lim.max_sink_rate_mps), lim.max_climb_rate_mps)
+            if (rate != want) != self._alt_saturated:
+                self._alt_saturated = rate != want
+                sat = self.last_saturation
+                self.last_saturation = Saturation.of(sat.speed, sat.turn_rate, self._alt_saturated)
+        self._prev_v, self._prev_w = self._x[3], self._x[4]
+        self._x = self._stepper.step(
+            self._x, cmd.speed_mps, cmd.turn_rate_rad_s, self._alt_ref, rate
+        )
+        self._alt_ref += rate * dt
+        self._k += 1
+        self.t_s = self._t0_s + self._k * dt
+        self._state = None

@@ -1,0 +1,1 @@
+"""Application layer: config, CLI, runner, logs, plots (I/O lives here)."""

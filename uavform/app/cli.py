@@ -1,0 +1,168 @@
+"""The ``uavform`` command line.
+
+    uavform simulate CONFIG [--out DIR] [--set KEY=VALUE ...] [--no-plots] [--quiet]
+    uavform simulate --list
+    uavform sitl ...                 (MAVLink SITL vehicles; see ``uavform sitl --help``)
+    uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
+
+Exit codes: 0 success, 1 runtime failure, 2 bad input (one line naming the field, the
+value and what is allowed; no output directory is created).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from uavform.errors import InvalidValueError, UavformError
+
+EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class Progress:
+    """A progress line on a terminal (``\\r``-updated); sparse lines when not a tty."""
+
+    def __init__(self, label: str, stream=None, enabled: bool = True) -> None:
+        self.stream = stream or sys.stderr
+        self.label = label
+        self.enabled = enabled
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.perf_counter()
+        self.last_quarter = -1
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        if self.tty:
+            n = int(fraction * 30)
+            self.stream.write(
+                f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {fraction * 100:5.1f}% "
+                f"{time.perf_counter() - self.t0:6.2f} s"
+            )
+            if fraction >= 1.0:
+                self.stream.write("\n")
+            self.stream.flush()
+        elif int(fraction * 4) > self.last_quarter:
+            self.last_quarter = int(fraction * 4)
+            self.stream.write(f"{self.label}: {fraction * 100:.0f}%\n")
+            self.stream.flush()
+
+    def note(self, text: str) -> None:
+        if self.enabled:
+            self.stream.write(f"{self.label}: {text}\n")
+            self.stream.flush()
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from uavform.app import config
+
+    if args.list:
+        for name, path in config.bundled().items():
+            try:
+                sc = config.load(path)
+                desc = sc.description.splitlines()[0] if sc.description else ""
+            except UavformError as e:
+                desc = f"(invalid: {e})"
+            print(f"{name:40s} {desc}")
+        return EXIT_OK
+    if not args.config:
+        raise InvalidValueError("CONFIG", None, "a scenario file or bundled name (see --list)")
+    if args.via != "lockstep":
+        return _simulate_via_mavlink(args)
+    from uavform.app.outputs import write_all
+    from uavform.app.runner import run
+
+    scenario = config.load(config.resolve(args.config), args.set or ())
+    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    progress = Progress(f"simulate {scenario.name}", enabled=not args.quiet)
+    t0 = time.perf_counter()
+    result = run(scenario, progress)
+    wall = time.perf_counter() - t0
+    summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+    ratio = scenario.duration_s / wall if wall > 0 else float("inf")
+    progress.note(f"{result.steps} steps in {wall:.3f} s ({ratio:.0f}x real time)")
+    print(json.dumps({"out": str(out), **summary}, indent=2))
+    return EXIT_OK
+
+
+def _simulate_via_mavlink(args: argparse.Namespace) -> int:
+    try:
+        mod = importlib.import_module("uavform.app.mavlink_run")
+    except ImportError:
+        raise InvalidValueError("--via", args.via, "lockstep (mavlink runs not built yet)") from None
+    return mod.simulate(args)
+
+
+def _cmd_sitl(args: argparse.Namespace) -> int:
+    return args.sitl_run(args)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    mod = importlib.import_module("uavform.app.thesis_tables")
+    return int(mod.main(out=args.out) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="uavform", description="Formation flight for UAV/UGV teams")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="run a scenario in lockstep and write logs and plots")
+    s.add_argument("config", nargs="?", help="scenario TOML file or bundled name")
+    s.add_argument("--out", help="output directory (default runs/<scenario name>)")
+    s.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a config field by dotted path (repeatable), "
+        "e.g. vehicles.wing.autopilot.tau_turn_s=0.8",
+    )
+    s.add_argument("--list", action="store_true", help="list the bundled scenarios")
+    s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    s.add_argument("--quiet", action="store_true", help="no progress output")
+    s.add_argument(
+        "--via",
+        default="lockstep",
+        choices=("lockstep", "mavlink"),
+        help="lockstep: in-process; mavlink: each vehicle a SITL process over MAVLink",
+    )
+    s.set_defaults(func=_cmd_simulate)
+
+    try:
+        sitl_cli = importlib.import_module("sim.sitl.cli")
+    except ImportError:
+        sitl_cli = None
+    if sitl_cli is not None:
+        t = sub.add_parser("sitl", help="run simulated vehicles as MAVLink vehicles")
+        sitl_cli.add_arguments(t)
+        t.set_defaults(func=_cmd_sitl, sitl_run=sitl_cli.run)
+
+    r = sub.add_parser("report", help="reproduce thesis tables")
+    r.add_argument("which", choices=("thesis-tables",))
+    r.add_argument("--out", help="directory for plots and data")
+    r.set_defaults(func=_cmd_report)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except InvalidValueError as e:
+        print(f"uavform: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except UavformError as e:
+        print(f"uavform: error: {e}", file=sys.stderr)
+        return EXIT_RUNTIME
+    except KeyboardInterrupt:
+        print("uavform: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,380 @@
+"""Scenario configuration: TOML → validated :class:`uavform.scenario.Scenario`.
+
+Every table is checked against the dataclass it becomes: unknown keys, missing keys,
+wrong types and out-of-range values raise :class:`~uavform.errors.ConfigError` whose
+``field`` is the dotted path (``formation.wing.setpoint.bearing_rad``).  ``--set`` overrides
+address the same paths; vehicles and formation entries are addressed by vehicle id
+(``vehicles.wing.autopilot.tau_turn_s=0.8``) or by index (``formation.0.controller.type=C3``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from uavform.controllers import registry
+from uavform.errors import ConfigError, InvalidValueError
+from uavform.hold import HoldMappingSettings
+from uavform.models import HoldingParams
+from uavform.scenario import (
+    ControllerSpec,
+    FollowerSpec,
+    InitialSpec,
+    Scenario,
+    ScheduleSegment,
+    VehicleSpec,
+)
+from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
+
+CONFIG_ROOT = Path(__file__).resolve().parents[2] / "configs"
+
+# ------------------------------------------------------------------------------------------
+# generic dataclass construction
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if tp is bool:
+        return "true or false"
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return "one of " + ", ".join(repr(m.value) for m in tp)
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    return str(tp)
+
+
+def _convert(tp: Any, value: Any, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None and len(args) < len(typing.get_args(tp)):
+            return None
+        errors = []
+        for a in args:
+            try:
+                return _convert(a, value, path)
+            except ConfigError as e:
+                errors.append(e)
+        raise errors[0]
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(path, value, "a number")
+        if not math.isfinite(value):
+            raise ConfigError(path, value, "a finite number")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(path, value, "an integer")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(path, value, "a string")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(path, value, "true or false")
+        return value
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        try:
+            return tp(value)
+        except ValueError:
+            raise ConfigError(path, value, _type_name(tp)) from None
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, path)
+    raise ConfigError(path, value, f"a value of type {tp}")
+
+
+def build(cls: type, data: Any, path: str, exclude: Iterable[str] = ()) -> Any:
+    """Construct dataclass ``cls`` from a TOML table, validating every key."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(path or "(top level)", data, "a table")
+    hints = typing.get_type_hints(cls)
+    fields = [f for f in dataclasses.fields(cls) if f.init and f.name not in exclude]
+    allowed = {f.name for f in fields}
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(
+                _join(path, key), "(unknown key)", "one of " + ", ".join(sorted(allowed))
+            )
+    kwargs = {}
+    for f in fields:
+        fpath = _join(path, f.name)
+        if f.name in data:
+            kwargs[f.name] = _convert(hints[f.name], data[f.name], fpath)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(fpath, "(missing)", f"a required key: {_type_name(hints[f.name])}")
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except InvalidValueError as e:
+        raise ConfigError(_join(path, e.field), e.value, e.allowed) from None
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+# ------------------------------------------------------------------------------------------
+# scenario schema
+
+_SCENARIO_KEYS = {"name", "description", "duration_s", "control_period_s", "integrator_substeps"}
+_VEHICLE_KEYS = {"id", "kind", "initial", "limits", "autopilot", "schedule"}
+_FOLLOWER_KEYS = {"leader", "follower", "setpoint", "controller", "setpoint_changes"}
+_CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
+_TOP_KEYS = {"scenario", "vehicles", "formation"}
+
+
+def _check_keys(data: Mapping[str, Any], allowed: set[str], path: str) -> None:
+    if not isinstance(data, Mapping):
+        raise ConfigError(path, data, "a table")
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(
+                _join(path, key), "(unknown key)", "one of " + ", ".join(sorted(allowed))
+            )
+
+
+def _require(data: Mapping[str, Any], key: str, path: str, what: str) -> Any:
+    if key not in data:
+        raise ConfigError(_join(path, key), "(missing)", f"a required key: {what}")
+    return data[key]
+
+
+def _setpoint(data: Any, path: str) -> FormationSetpoint | LeaderFrameOffset:
+    if isinstance(data, Mapping) and ("forward_m" in data or "right_m" in data):
+        return build(LeaderFrameOffset, data, path)
+    return build(FormationSetpoint, data, path)
+
+
+def _vehicle_path(i: int, v: Mapping[str, Any]) -> str:
+    return f"vehicles.{v['id']}" if isinstance(v.get("id"), str) else f"vehicles.{i}"
+
+
+def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
+    """Validate a parsed TOML document and build the scenario."""
+    _check_keys(data, _TOP_KEYS, "")
+    sc = _require(data, "scenario", "", "a [scenario] table")
+    _check_keys(sc, _SCENARIO_KEYS, "scenario")
+    name = _convert(str, _require(sc, "name", "scenario", "a string"), "scenario.name")
+    duration = _convert(
+        float, _require(sc, "duration_s", "scenario", "a number"), "scenario.duration_s"
+    )
+    dt = _convert(
+        float, _require(sc, "control_period_s", "scenario", "a number"), "scenario.control_period_s"
+    )
+    if not dt > 0.0:
+        raise ConfigError("scenario.control_period_s", dt, "> 0")
+    if not duration >= dt:
+        raise ConfigError("scenario.duration_s", duration, f">= control_period_s ({dt})")
+    substeps = _convert(int, sc.get("integrator_substeps", 1), "scenario.integrator_substeps")
+    if substeps < 1:
+        raise ConfigError("scenario.integrator_substeps", substeps, "an integer >= 1")
+
+    raw_vehicles = _require(data, "vehicles", "", "an array of [[vehicles]] tables")
+    if not isinstance(raw_vehicles, list) or not raw_vehicles:
+        raise ConfigError("vehicles", raw_vehicles, "a non-empty array of [[vehicles]] tables")
+    vehicles = []
+    for i, v in enumerate(raw_vehicles):
+        path = f"vehicles.{i}"
+        _check_keys(v, _VEHICLE_KEYS, path)
+        vid = _convert(str, _require(v, "id", path, "a string"), f"{path}.id")
+        path = _vehicle_path(i, v)
+        kind = _convert(VehicleKind, _require(v, "kind", path, "a kind"), f"{path}.kind")
+        initial = build(InitialSpec, _require(v, "initial", path, "a table"), f"{path}.initial")
+        limits = build(VehicleLimits, v.get("limits", {}), f"{path}.limits")
+        default_ap = {} if kind is VehicleKind.FIXED_WING else dict.fromkeys(
+            ("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s"), 0.0
+        )
+        autopilot = build(HoldingParams, v.get("autopilot", default_ap), f"{path}.autopilot")
+        raw_sched = v.get("schedule", [])
+        if not isinstance(raw_sched, list):
+            raise ConfigError(f"{path}.schedule", raw_sched, "an array of tables")
+        sched = tuple(
+            build(ScheduleSegment, s, f"{path}.schedule.{j}") for j, s in enumerate(raw_sched)
+        )
+        times = [s.t_s for s in sched]
+        if times != sorted(times) or (times and times[0] > 0.0):
+            raise ConfigError(
+                f"{path}.schedule", times, "segments in increasing t_s, the first at t_s = 0"
+            )
+        if not (limits.min_speed_mps <= initial.speed_mps <= limits.max_speed_mps):
+            raise ConfigError(
+                f"{path}.initial.speed_mps",
+                initial.speed_mps,
+                f"within limits [{limits.min_speed_mps}, {limits.max_speed_mps}]",
+            )
+        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched))
+    ids = [v.id for v in vehicles]
+    if len(set(ids)) != len(ids):
+        raise ConfigError("vehicles.id", ids, "unique vehicle ids")
+
+    raw_form = data.get("formation", [])
+    if not isinstance(raw_form, list):
+        raise ConfigError("formation", raw_form, "an array of [[formation]] tables")
+    followers = []
+    for i, f in enumerate(raw_form):
+        path = f"formation.{f['follower']}" if isinstance(f, Mapping) and isinstance(
+            f.get("follower"), str
+        ) else f"formation.{i}"
+        _check_keys(f, _FOLLOWER_KEYS, path)
+        leader = _convert(str, _require(f, "leader", path, "a vehicle id"), f"{path}.leader")
+        follower = _convert(str, _require(f, "follower", path, "a vehicle id"), f"{path}.follower")
+        for role, vid in (("leader", leader), ("follower", follower)):
+            if vid not in ids:
+                raise ConfigError(f"{path}.{role}", vid, f"one of the vehicle ids {ids}")
+        sp = _setpoint(_require(f, "setpoint", path, "a table"), f"{path}.setpoint")
+        changes = []
+        raw_changes = f.get("setpoint_changes", [])
+        if not isinstance(raw_changes, list):
+            raise ConfigError(f"{path}.setpoint_changes", raw_changes, "an array of tables")
+        for j, ch in enumerate(raw_changes):
+            cpath = f"{path}.setpoint_changes.{j}"
+            if not isinstance(ch, Mapping) or "t_s" not in ch:
+                raise ConfigError(f"{cpath}.t_s", "(missing)", "a required key: a number")
+            t = _convert(float, ch["t_s"], f"{cpath}.t_s")
+            rest = {k: val for k, val in ch.items() if k != "t_s"}
+            changes.append((t, _setpoint(rest, cpath)))
+        c = _require(f, "controller", path, "a table")
+        cpath = f"{path}.controller"
+        _check_keys(c, _CONTROLLER_KEYS, cpath)
+        ctype = _convert(str, _require(c, "type", cpath, "a controller name"), f"{cpath}.type")
+        _, settings_cls = registry.lookup(ctype, f"{cpath}.type")
+        settings = build(settings_cls, c.get("settings", {}), f"{cpath}.settings")
+        period = _convert(float, c.get("period_s", dt), f"{cpath}.period_s")
+        hold = build(HoldMappingSettings, c.get("hold", {}), f"{cpath}.hold")
+        followers.append(
+            FollowerSpec(
+                leader, follower, sp, ControllerSpec(ctype, settings, period, hold), tuple(changes)
+            )
+        )
+    try:
+        return Scenario(
+            name,
+            _convert(str, sc.get("description", ""), "scenario.description"),
+            duration,
+            dt,
+            substeps,
+            tuple(vehicles),
+            tuple(followers),
+        )
+    except ConfigError:
+        raise
+    except InvalidValueError as e:
+        raise ConfigError(e.field, e.value, e.allowed) from None
+
+
+# ------------------------------------------------------------------------------------------
+# files and overrides
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``a.b.c=VALUE`` → (["a", "b", "c"], value); VALUE is read as a TOML value
+    (number, string, boolean, array, inline table), else as a bare string."""
+    if "=" not in text:
+        raise ConfigError("--set", text, "KEY=VALUE with a dotted KEY")
+    key, _, raw = text.partition("=")
+    parts = [p for p in key.strip().split(".")]
+    if not key.strip() or any(not p for p in parts):
+        raise ConfigError("--set", text, "KEY=VALUE with a dotted KEY")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return parts, value
+
+
+def apply_override(data: dict[str, Any], parts: list[str], value: Any) -> None:
+    """Set ``data[parts...] = value``; list items are addressed by index or by id/follower."""
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            idx = _list_index(node, part, where)
+            if last:
+                node[idx] = value
+                return
+            node = node[idx]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+                return
+            if part not in node:
+                node[part] = {}
+            node = node[part]
+        else:
+            raise ConfigError(where, node, "a table or array to set a key in")
+
+
+def _list_index(node: list[Any], part: str, where: str) -> int:
+    if part.isdigit():
+        idx = int(part)
+        if idx >= len(node):
+            raise ConfigError(where, part, f"an index below {len(node)}")
+        return idx
+    for i, item in enumerate(node):
+        if isinstance(item, dict) and part in (item.get("id"), item.get("follower")):
+            return i
+    names = [
+        item.get("id") or item.get("follower") for item in node if isinstance(item, dict)
+    ]
+    raise ConfigError(where, part, f"an index or one of {names}")
+
+
+def load_dict(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError("CONFIG", str(p), f"a readable TOML file ({e.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("CONFIG", str(p), f"valid TOML ({e})") from None
+
+
+def load(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Read a TOML scenario, apply ``KEY=VALUE`` overrides, validate."""
+    data = load_dict(path)
+    for text in overrides:
+        parts, value = parse_override(text)
+        apply_override(data, parts, value)
+    return scenario_from_dict(data)
+
+
+def bundled() -> dict[str, Path]:
+    """Bundled scenarios: name (path below configs/ without .toml) → path."""
+    return {
+        str(p.relative_to(CONFIG_ROOT).with_suffix("")): p
+        for p in sorted(CONFIG_ROOT.rglob("*.toml"))
+    }
+
+
+def resolve(name_or_path: str) -> Path:
+    """A config path, or the name of a bundled scenario (``thesis/ch4_c2_turns``, or
+    just ``ch4_c2_turns``)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    found = bundled()
+    if name_or_path in found:
+        return found[name_or_path]
+    matches = [v for k, v in found.items() if k.split("/")[-1] == name_or_path]
+    if len(matches) == 1:
+        return matches[0]
+    raise ConfigError(
+        "CONFIG", name_or_path, "an existing TOML file or a bundled scenario (see --list)"
+    )

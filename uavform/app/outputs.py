@@ -1,0 +1,175 @@
+"""Run outputs: ``log.csv``, ``summary.json`` and PNG plots (thesis Figs. 4.4-4.13 style)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from uavform.app.runner import LOG_COLUMNS, RunResult
+
+
+@contextmanager
+def atomic_directory(out: Path) -> Iterator[Path]:
+    """Yield a fresh temporary directory beside ``out``; on success it replaces ``out``
+    (a previous ``out`` is kept until the new one is complete), on failure it is removed —
+    no partial output directory is ever left behind."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return v
+
+
+def write_log(result: RunResult, path: Path) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(LOG_COLUMNS)
+        w.writerows([tuple(map(_fmt, r)) for r in result.rows])
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def write_summary(result: RunResult, path: Path) -> dict[str, Any]:
+    summary = _json_safe(result.summary())
+    path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return summary
+
+
+def write_plots(result: RunResult, out: Path) -> list[Path]:
+    """trajectories.png, commands.png, errors.png, relative.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_vehicle: dict[str, list[tuple[Any, ...]]] = {}
+    for r in result.rows:
+        by_vehicle.setdefault(r[1], []).append(r)
+    followers = result.followers
+    paths = []
+    title = result.scenario.name
+
+    def col(rows: list[tuple[Any, ...]], i: int) -> list[float]:
+        return [r[i] for r in rows]
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for vid, rows in by_vehicle.items():
+        style = "-" if vid in followers else "--"
+        ax.plot(col(rows, 3), col(rows, 2), style, label=vid)
+        ax.plot(rows[0][3], rows[0][2], "o", color=ax.lines[-1].get_color())
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True)
+    ax.legend()
+    ax.set_title(f"{title}: trajectories (o = start)")
+    paths.append(_save(fig, out / "trajectories.png", plt))
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for vid, rows in by_vehicle.items():
+        t = col(rows, 0)
+        axs[0].plot(t, col(rows, 8), label=f"{vid} cmd")
+        axs[0].plot(t, col(rows, 6), ":", label=f"{vid} actual")
+        axs[1].plot(t, col(rows, 9), label=f"{vid} cmd")
+        axs[1].plot(t, col(rows, 7), ":", label=f"{vid} actual")
+        axs[2].plot(t, col(rows, 10), label=f"{vid} cmd")
+        axs[2].plot(t, col(rows, 4), ":", label=f"{vid} actual")
+    axs[0].set_ylabel("speed [m/s]")
+    axs[1].set_ylabel("turn rate [rad/s]")
+    axs[2].set_ylabel("altitude [m]")
+    axs[2].set_xlabel("t [s]")
+    for a in axs:
+        a.grid(True)
+        a.legend(fontsize="small", ncol=2)
+    axs[0].set_title(f"{title}: hold commands and responses")
+    paths.append(_save(fig, out / "commands.png", plt))
+
+    if followers:
+        fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        for vid in followers:
+            rows = by_vehicle[vid]
+            t = col(rows, 0)
+            axs[0].plot(t, col(rows, 14), label=vid)
+            axs[1].plot(t, col(rows, 15), label=vid)
+            axs[2].plot(t, col(rows, 16), label=f"{vid} u1")
+            axs[2].plot(t, col(rows, 17), label=f"{vid} u2")
+        axs[0].set_ylabel("range error [m]")
+        axs[1].set_ylabel("bearing error [rad]")
+        axs[2].set_ylabel("controller output u")
+        axs[2].set_yscale("symlog", linthresh=1.0)
+        axs[2].set_xlabel("t [s]")
+        for a in axs:
+            a.grid(True)
+            a.legend(fontsize="small")
+        axs[0].set_title(f"{title}: formation errors e = F^d - F and raw controller output")
+        paths.append(_save(fig, out / "errors.png", plt))
+
+        fig, ax = plt.subplots(figsize=(7, 6))
+        for vid in followers:
+            rows = by_vehicle[vid]
+            rel_f = [r[12] * math.cos(r[13]) for r in rows]
+            rel_r = [r[12] * math.sin(r[13]) for r in rows]
+            ax.plot(rel_r, rel_f, label=vid)
+            ax.plot(rel_r[0], rel_f[0], "o", color=ax.lines[-1].get_color())
+        ax.plot(0, 0, "k^", label="leader")
+        ax.set_xlabel("right of leader [m]")
+        ax.set_ylabel("ahead of leader [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True)
+        ax.legend()
+        ax.set_title(f"{title}: position relative to the leader")
+        paths.append(_save(fig, out / "relative.png", plt))
+    return paths
+
+
+def _save(fig: Any, path: Path, plt: Any) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write_all(
+    result: RunResult, out: Path, plots: bool = True, note: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Write every output into ``out`` atomically; returns the summary."""
+    with atomic_directory(out) as tmp:
+        write_log(result, tmp / "log.csv")
+        summary = write_summary(result, tmp / "summary.json")
+        if plots:
+            if note:
+                note("plotting")
+            write_plots(result, tmp)
+    return summary

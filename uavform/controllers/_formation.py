@@ -1,0 +1,170 @@
+"""Shared error dynamics of the leader-following controllers C1-C3 (thesis §4.3).
+
+With F = [l, η], γ = ψ_j + η - ψ_k and the dynamic extension u_k = [V̇_k, ω_k]
+(the extraction's ``uk , [Vk ωk]`` lost a dot on V: differentiating (4.9) twice, ω_k
+appears but ω̇_k never does), the error e = F^d - F obeys (4.12)/(4.14)
+
+    ë = g(·) u_k + F̈^d - S,   g = [[-cos γ, -V_k sin γ], [sin γ / l, -V_k cos γ / l]],
+
+with S = [s1, s2] of (4.13).  det g = V_k / l, so g is invertible for V_k ≠ 0, l > 0:
+
+    g⁻¹ = [[-cos γ, l sin γ], [-sin γ / V_k, -l cos γ / V_k]].
+
+Everything here is scalar ``math`` (a controller step is a few hundred flops; numpy's
+per-call overhead would dominate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from uavform.controllers.base import Event
+from uavform.errors import InvalidValueError
+from uavform.types import FormationSetpoint, Pose, VehicleState, require_finite, wrap_2pi, wrap_pi
+
+
+class Switching(Enum):
+    """Replacement for sgn(·) in (4.24) and (4.30); §4.4 uses arctan to reduce chattering."""
+
+    SIGN = "sign"
+    ARCTAN = "arctan"  # arctan(x / width)
+    SATURATION = "saturation"  # clip(x / width, -1, 1): a boundary layer of half-width ``width``
+
+    def apply(self, x: float, width: float) -> float:
+        if self is Switching.ARCTAN:
+            return math.atan(x / width)
+        if self is Switching.SATURATION:
+            return min(max(x / width, -1.0), 1.0)
+        return (x > 0.0) - (x < 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Guards:
+    """Singularity guards: below these, g(·) and S use the guard value (and report it)."""
+
+    range_guard_m: float = 1.0
+    speed_guard_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not self.range_guard_m > 0.0:
+            raise InvalidValueError("range_guard_m", self.range_guard_m, "> 0")
+        if not self.speed_guard_mps > 0.0:
+            raise InvalidValueError("speed_guard_mps", self.speed_guard_mps, "> 0")
+
+
+def check_gains(**gains: float) -> None:
+    for name, value in gains.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+            raise InvalidValueError(name, value, "a finite number > 0")
+
+
+_NO_EVENTS: frozenset[Event] = frozenset()
+
+
+def measure(
+    own: VehicleState, leader: Pose | VehicleState, sp: FormationSetpoint, guards: Guards
+) -> tuple[float, float, float, float, float, float, frozenset[Event]]:
+    """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
+    ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
+    [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
+    dn = leader.north_m - own.north_m
+    de = leader.east_m - own.east_m
+    l_true = math.hypot(dn, de)
+    eta = wrap_2pi(math.pi + math.atan2(de, dn) - leader.heading_rad)
+    gamma = wrap_pi(leader.heading_rad + eta - own.heading_rad)
+    l = l_true
+    v = own.speed_mps
+    events = _NO_EVENTS
+    if l < guards.range_guard_m or abs(v) < guards.speed_guard_mps:
+        ev = set()
+        if l < guards.range_guard_m:
+            l = guards.range_guard_m
+            ev.add(Event.RANGE_GUARD)
+        if abs(v) < guards.speed_guard_mps:
+            v = guards.speed_guard_mps if v >= 0.0 else -guards.speed_guard_mps
+            ev.add(Event.SPEED_GUARD)
+        events = frozenset(ev)
+    return l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta), events
+
+
+def formation_rates(
+    l: float, eta: float, gamma: float, v: float, vj: float, wj: float
+) -> tuple[float, float]:
+    """Ḟ = [l̇, η̇] of (4.9)."""
+    return (
+        v * math.cos(gamma) - vj * math.cos(eta),
+        (vj * math.sin(eta) - v * math.sin(gamma)) / l - wj,
+    )
+
+
+def s_terms(
+    l: float, eta: float, gamma: float, v: float, vj: float, wj: float, vj_dot: float, wj_dot: float
+) -> tuple[float, float]:
+    """S = [s1, s2] of (4.13), written as the thesis prints it."""
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    se, ce = math.sin(eta), math.cos(eta)
+    s1 = (
+        v * v * sg * sg / l
+        + vj * vj * se * se / l
+        - vj_dot * ce
+        - vj * se * wj
+        - 2.0 * vj * v * sg * se / l
+    )
+    l2 = l * l
+    s2 = (
+        -2.0 * vj * v * math.sin(gamma + eta) / l2
+        + vj * vj * math.sin(2.0 * eta) / l2
+        + v * v * math.sin(2.0 * gamma) / l2
+        + vj_dot * se / l
+        - vj * wj * ce / l
+        - wj_dot
+    )
+    return s1, s2
+
+
+def g_matrix(l: float, gamma: float, v: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The input matrix g(·) of (4.12)/(4.14)."""
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    return ((-cg, -v * sg), (sg / l, -v * cg / l))
+
+
+def g_solve(l: float, gamma: float, v: float, w1: float, w2: float) -> tuple[float, float]:
+    """u = g⁻¹(·) w, using the closed-form inverse (det g = V_k / l)."""
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    return (-cg * w1 + l * sg * w2, (-sg * w1 - l * cg * w2) / v)
+
+
+def vk_squared_term(l: float, gamma: float) -> tuple[float, float]:
+    """The coefficient of V_k² in (4.29)/(4.30): [sin²γ / l, 2 cos γ sin γ / l²]."""
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    return (sg * sg / l, 2.0 * cg * sg / (l * l))
+
+
+def sliding_terms(
+    l: float, eta: float, gamma: float, v: float, vj: float, wj: float, vj_dot: float, wj_dot: float
+) -> tuple[float, float]:
+    """The leader- and V_k-dependent part of (4.21) in the thesis' decomposition:
+
+        -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1(·) ϖ_j + f2(·) ϖ̇_j     (= -S of (4.14))
+
+    with g1 = [cos γ, -sin γ / l] (4.18), g2 = [-cos η, sin η / l] (4.19), g3 = [0, -1] (4.20),
+    f1 = [-ġ2, -∂g1/∂γ V_k], f2 = [-g2, -g3], ϖ_j = [V_j, ω_j].
+    """
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    se, ce = math.sin(eta), math.cos(eta)
+    ldot, etadot = formation_rates(l, eta, gamma, v, vj, wj)
+    dg1_dgamma = (-sg, -cg / l)
+    dg1_dl = (0.0, sg / (l * l))
+    g2 = (-ce, se / l)
+    g2_dot = (se * etadot, ce * etadot / l - se * ldot / (l * l))
+    g3 = (0.0, -1.0)
+    out = []
+    for i in range(2):
+        bracket = (dg1_dgamma[i] * etadot + dg1_dl[i] * ldot) * v
+        f1w = -g2_dot[i] * vj - dg1_dgamma[i] * v * wj
+        f2w = -g2[i] * vj_dot - g3[i] * wj_dot
+        out.append(-bracket + f1w + f2w)
+    return out[0], out[1]

@@ -1,0 +1,123 @@
+"""The controller contract.
+
+A controller is a class holding only its settings.  Anything it remembers between steps
+(a differentiator, an MPC warm start) is an explicit, immutable *memory* value:
+
+    memory = controller.reset()
+    result = controller.step(t_s, own, leader, setpoint, memory)   # pure
+    memory = result.memory
+
+``step`` has no side effects, so a run can be replayed, a step can be evaluated twice
+(e.g. by a supervisor choosing between C2 and C3) and the same object serves any number
+of vehicles.  This refines the ``step(t_s, own, leader, setpoint) -> output`` form of the
+shared architecture by making the memory explicit (python-control's ``updfcn`` style).
+
+What a controller sees of its leader is fixed by ``leader_input``: C1 and C2 read a full
+:class:`~uavform.types.VehicleState` (velocity and acceleration); C3 reads only a
+:class:`~uavform.types.Pose` — it cannot see the leader's velocity even by accident.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from uavform.types import Pose, VehicleState, all_finite, require_finite
+
+
+class OutputKind(Enum):
+    """What a controller's output vector means."""
+
+    # u_k = [V̇_k, ω_k] of the dynamically extended system (4.12): C1, C2, C3
+    EXTENDED = "extended"
+    # [v, ω] velocities of the unicycle: the MPC family and the Ch. 6 baselines
+    VELOCITY = "velocity"
+
+
+@dataclass(frozen=True, slots=True)
+class ExtendedInput:
+    """u_k = [V̇_k, ω_k]: speed rate and turn rate, the input of (4.12)/(4.14)."""
+
+    speed_rate_mps2: float
+    turn_rate_rad_s: float
+    kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+
+    def __post_init__(self) -> None:
+        if not all_finite(self.speed_rate_mps2, self.turn_rate_rad_s):
+            require_finite(self)
+
+    def as_tuple(self) -> tuple[float, float]:
+        return (self.speed_rate_mps2, self.turn_rate_rad_s)
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityInput:
+    """u = [v, ω]: speed and turn rate commands of a unicycle (2.1)."""
+
+    speed_mps: float
+    turn_rate_rad_s: float
+    kind: ClassVar[OutputKind] = OutputKind.VELOCITY
+
+    def __post_init__(self) -> None:
+        if not all_finite(self.speed_mps, self.turn_rate_rad_s):
+            require_finite(self)
+
+    def as_tuple(self) -> tuple[float, float]:
+        return (self.speed_mps, self.turn_rate_rad_s)
+
+
+class Event(Enum):
+    """Things a controller did that a user should know about (reported in summaries)."""
+
+    RANGE_GUARD = "range_guard"  # l below l_min: l_min used in g(·) and S (singular at l = 0)
+    SPEED_GUARD = "speed_guard"  # |V_k| below v_min: v_min used (g(·) singular at V_k = 0)
+    NONFINITE_OUTPUT = "nonfinite_output"  # output replaced by a safe value
+    SOLVER_FAILED = "solver_failed"  # MPC: no feasible/converged solution; fallback used
+    CONTRACTION_RELAXED = "contraction_relaxed"  # FSC-MPC: constraint (6.15) infeasible
+    TERMINAL_MODE = "terminal_mode"  # dual-mode MPC: terminal controller active
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerStep:
+    """The result of one ``step``: output, next memory, events and free-form diagnostics."""
+
+    output: ExtendedInput | VelocityInput
+    memory: Any = None
+    events: frozenset[Event] = frozenset()
+    info: dict[str, float] = field(default_factory=dict)
+    #: predicted input sequence u(k+1..k+H) as (v, ω) pairs, published to followers
+    #: (dual-mode MPC, §5.3 step 2(d)); empty for controllers that do not predict.
+    plan: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderPlan:
+    """What a distributed MPC follower sees of its leader: the leader's state and the
+    input sequence the leader plans to apply from ``state.t_s`` on, one pair per ``dt_s``
+    (§5.3 step 2(d)).  A scripted leader publishes its schedule."""
+
+    state: VehicleState
+    inputs: tuple[tuple[float, float], ...]
+    dt_s: float
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The common controller contract (see module docstring)."""
+
+    #: ``VehicleState`` or ``Pose``: the type of the ``leader`` argument of ``step``.
+    leader_input: ClassVar[type[VehicleState] | type[Pose]]
+    #: what the output vector means.
+    output_kind: ClassVar[OutputKind]
+
+    def reset(self) -> Any: ...
+
+    def step(
+        self,
+        t_s: float,
+        own: VehicleState,
+        leader: Any,
+        setpoint: Any,
+        memory: Any,
+    ) -> ControllerStep: ...

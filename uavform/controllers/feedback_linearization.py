@@ -1,0 +1,86 @@
+"""C1: feedback linearization formation controller, thesis §4.3.1 (4.11)-(4.16)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from uavform.controllers._formation import Guards, check_gains, g_solve, measure, s_terms
+from uavform.controllers.base import ControllerStep, Event, ExtendedInput, OutputKind
+from uavform.types import FormationSetpoint, VehicleState
+
+
+@dataclass(frozen=True, slots=True)
+class FeedbackLinearizationSettings:
+    """K = diag(k1, k2) of (4.15); §4.4.1 uses K = diag(2, 2)."""
+
+    k1: float = 2.0
+    k2: float = 2.0
+    guards: Guards = field(default_factory=Guards)
+
+    def __post_init__(self) -> None:
+        check_gains(k1=self.k1, k2=self.k2)
+
+
+class FeedbackLinearizationController:
+    """C1 (4.15): u_k = g⁻¹(·)(-F̈^d + S - K ė - e), so that ë = -K ė - e (4.16).
+
+    Reconstruction: the extraction prints (4.15) as ``-F djk + S -Ke- e`` and (4.16) as
+    ``e = -Ke- e``; we read them as -F̈^d + S - Kė - e and ë = -Kė - e (with K = 2I the
+    error poles are a critically damped pair at -1, the same (s + k)² shape as C3's
+    -2Kė - K²e).  Needs the leader's V_j, ω_j, V̇_j, ω̇_j.
+    """
+
+    leader_input: ClassVar[type] = VehicleState
+    output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    name: ClassVar[str] = "C1"
+
+    def __init__(self, settings: FeedbackLinearizationSettings | None = None) -> None:
+        self.settings = settings or FeedbackLinearizationSettings()
+
+    def reset(self) -> None:
+        return None
+
+    def step(
+        self,
+        t_s: float,
+        own: VehicleState,
+        leader: VehicleState,
+        setpoint: FormationSetpoint,
+        memory: None = None,
+    ) -> ControllerStep:
+        st = self.settings
+        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
+        vj, wj = leader.speed_mps, leader.turn_rate_rad_s
+        ldot = v * math.cos(gam) - vj * math.cos(eta)
+        etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
+        ed1 = setpoint.range_rate_mps - ldot
+        ed2 = setpoint.bearing_rate_rad_s - etadot
+        s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)
+        w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
+        w2 = -setpoint.bearing_accel_rad_s2 + s2 - st.k2 * ed2 - e2
+        return finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2)
+
+
+def finish(
+    u: tuple[float, float],
+    events: frozenset[Event],
+    e1: float,
+    e2: float,
+    ed1: float,
+    ed2: float,
+    memory: object = None,
+) -> ControllerStep:
+    """Package u_k; a non-finite output (impossible with the guards, kept as a last line of
+    defence) becomes zero and is reported."""
+    u1, u2 = u
+    if not (math.isfinite(u1) and math.isfinite(u2)):
+        u1 = u2 = 0.0
+        events = events | {Event.NONFINITE_OUTPUT}
+    return ControllerStep(
+        ExtendedInput(u1, u2),
+        memory,
+        events,
+        {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2},
+    )

@@ -1,0 +1,180 @@
+"""C3: robust formation controller, thesis §4.3.3 (4.29)-(4.48); also the robust terminal
+controller (5.11) of Chapter 5.
+
+C3 may only know its leader's *pose* (position and heading): its ``leader`` argument is a
+:class:`~uavform.types.Pose`, which has no velocity fields.  The ė it needs is computed
+from (4.9) with the follower's own (measured) speed and an estimate of the leader's
+velocity obtained by an α-β tracker on the leader's pose samples — the controller's memory.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from uavform.controllers._formation import (
+    Guards,
+    Switching,
+    check_gains,
+    formation_rates,
+    g_solve,
+    measure,
+    vk_squared_term,
+)
+from uavform.controllers.base import ControllerStep, OutputKind
+from uavform.controllers.feedback_linearization import finish
+from uavform.errors import InvalidValueError
+from uavform.types import FormationSetpoint, Pose, VehicleState, wrap_pi
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderTrackerSettings:
+    """α-β tracker on the leader's pose.  α = β = 1 is the exact backward difference
+    (right for noise-free lockstep simulation); lower values filter noisy telemetry."""
+
+    alpha: float = 1.0
+    beta: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "beta"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 < v <= 1.0):
+                raise InvalidValueError(name, v, "within (0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderTrack:
+    """C3's memory: the leader's filtered pose and velocity at ``t_s``."""
+
+    t_s: float
+    north_m: float
+    east_m: float
+    heading_rad: float
+    vel_north_mps: float
+    vel_east_mps: float
+    turn_rate_rad_s: float
+    samples: int
+
+    @property
+    def speed_mps(self) -> float:
+        """Signed speed along the heading (negative: reversing)."""
+        return self.vel_north_mps * math.cos(self.heading_rad) + self.vel_east_mps * math.sin(
+            self.heading_rad
+        )
+
+
+def track_leader(
+    memory: LeaderTrack | None, pose: Pose, settings: LeaderTrackerSettings
+) -> LeaderTrack:
+    """One α-β update with a new leader pose (a repeated/stale sample only predicts)."""
+    if memory is None:
+        return LeaderTrack(pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, 0.0, 0.0, 0.0, 1)
+    dt = pose.t_s - memory.t_s
+    if dt <= 0.0:
+        return memory
+    a, b = settings.alpha, settings.beta
+    pn = memory.north_m + memory.vel_north_mps * dt
+    pe = memory.east_m + memory.vel_east_mps * dt
+    ph = memory.heading_rad + memory.turn_rate_rad_s * dt
+    rn, re, rh = pose.north_m - pn, pose.east_m - pe, wrap_pi(pose.heading_rad - ph)
+    if memory.samples == 1:  # second sample: initialise the rates by a plain difference
+        vn = (pose.north_m - memory.north_m) / dt
+        ve = (pose.east_m - memory.east_m) / dt
+        w = wrap_pi(pose.heading_rad - memory.heading_rad) / dt
+        return LeaderTrack(pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, vn, ve, w, 2)
+    return LeaderTrack(
+        pose.t_s,
+        pn + a * rn,
+        pe + a * re,
+        wrap_pi(ph + a * rh),
+        memory.vel_north_mps + b * rn / dt,
+        memory.vel_east_mps + b * re / dt,
+        memory.turn_rate_rad_s + b * rh / dt,
+        memory.samples + 1,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class RobustSettings:
+    """K = diag(k1, k2), β1 = diag(b1, b2) of (4.30); §4.4.3: K = diag(2, 2), β1 = diag(5, 5),
+    sgn replaced by arctan."""
+
+    k1: float = 2.0
+    k2: float = 2.0
+    beta1: float = 5.0
+    beta2: float = 5.0
+    switching: Switching = Switching.ARCTAN
+    switching_width: float = 1.0
+    tracker: LeaderTrackerSettings = field(default_factory=LeaderTrackerSettings)
+    guards: Guards = field(default_factory=Guards)
+
+    def __post_init__(self) -> None:
+        check_gains(
+            k1=self.k1,
+            k2=self.k2,
+            beta1=self.beta1,
+            beta2=self.beta2,
+            switching_width=self.switching_width,
+        )
+
+
+class RobustController:
+    """C3 (4.30): u_k = g⁻¹(·)(-F̈^d + [sin²γ/l, 2 cos γ sin γ / l²]ᵀ V_k² - 2Kė - K²e - β1 s(e)),
+    giving ṙ = Ω - Kr - β1 s(e) (4.31) with Ω the bounded leader terms."""
+
+    leader_input: ClassVar[type] = Pose
+    output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    name: ClassVar[str] = "C3"
+
+    def __init__(self, settings: RobustSettings | None = None) -> None:
+        self.settings = settings or RobustSettings()
+
+    def reset(self) -> None:
+        return None
+
+    def step(
+        self,
+        t_s: float,
+        own: VehicleState,
+        leader: Pose,
+        setpoint: FormationSetpoint,
+        memory: LeaderTrack | None = None,
+    ) -> ControllerStep:
+        if isinstance(leader, VehicleState):  # structural: C3 never sees leader velocity
+            leader = leader.pose()
+        st = self.settings
+        track = track_leader(memory, leader, st.tracker)
+        lead_t = own.t_s - track.t_s  # extrapolate the leader to our sample time
+        if lead_t > 0.0:
+            leader = Pose(
+                own.t_s,
+                track.north_m + track.vel_north_mps * lead_t,
+                track.east_m + track.vel_east_mps * lead_t,
+                leader.alt_m,
+                track.heading_rad + track.turn_rate_rad_s * lead_t,
+            )
+        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
+        ldot, etadot = formation_rates(l, eta, gam, v, track.speed_mps, track.turn_rate_rad_s)
+        ed1 = setpoint.range_rate_mps - ldot
+        ed2 = setpoint.bearing_rate_rad_s - etadot
+        q1, q2 = vk_squared_term(l, gam)
+        sw, width = st.switching, st.switching_width
+        w1 = (
+            -setpoint.range_accel_mps2
+            + q1 * v * v
+            - 2.0 * st.k1 * ed1
+            - st.k1 * st.k1 * e1
+            - st.beta1 * sw.apply(e1, width)
+        )
+        w2 = (
+            -setpoint.bearing_accel_rad_s2
+            + q2 * v * v
+            - 2.0 * st.k2 * ed2
+            - st.k2 * st.k2 * e2
+            - st.beta2 * sw.apply(e2, width)
+        )
+        out = finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2, track)
+        out.info["leader_speed_est_mps"] = track.speed_mps
+        out.info["leader_turn_rate_est_rad_s"] = track.turn_rate_rad_s
+        return out

@@ -1,0 +1,99 @@
+"""C2: sliding mode formation controller, thesis §4.3.2 (4.17)-(4.28)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from uavform.controllers._formation import (
+    Guards,
+    Switching,
+    check_gains,
+    g_solve,
+    measure,
+    sliding_terms,
+)
+from uavform.controllers.base import ControllerStep, OutputKind
+from uavform.controllers.feedback_linearization import finish
+from uavform.errors import InvalidValueError
+from uavform.types import FormationSetpoint, VehicleState
+
+
+@dataclass(frozen=True, slots=True)
+class SlidingModeSettings:
+    """Gains of (4.22)-(4.24) and the sliding vector function φ(r) = c·r + a·s(r).
+
+    §4.4.2: K = diag(2, 2); the thesis' example φ(r) = r + a·sgn(r) with sgn replaced by
+    arctan (§4.4).  ``a`` is not given by the thesis: we use 1.
+    """
+
+    k1: float = 2.0
+    k2: float = 2.0
+    linear_gain: float = 1.0  # c
+    switching_gain: float = 1.0  # a
+    switching: Switching = Switching.ARCTAN
+    switching_width: float = 1.0
+    guards: Guards = field(default_factory=Guards)
+
+    def __post_init__(self) -> None:
+        check_gains(k1=self.k1, k2=self.k2, switching_width=self.switching_width)
+        if not (math.isfinite(self.linear_gain) and self.linear_gain >= 0.0):
+            raise InvalidValueError("linear_gain", self.linear_gain, ">= 0")
+        if not (math.isfinite(self.switching_gain) and self.switching_gain >= 0.0):
+            raise InvalidValueError("switching_gain", self.switching_gain, ">= 0")
+        if self.linear_gain == 0.0 and self.switching_gain == 0.0:
+            raise InvalidValueError(
+                "switching_gain", 0.0, "> 0 when linear_gain is 0 (φ(r) must not vanish)"
+            )
+
+    def phi(self, r: float) -> float:
+        return self.linear_gain * r + self.switching_gain * self.switching.apply(
+            r, self.switching_width
+        )
+
+
+class SlidingModeController:
+    """C2 (4.24): u_k = g⁻¹(·)[-F̈^d + (∂g1/∂γ η̇ + ∂g1/∂l l̇)V_k - f1 ϖ_j - f2 ϖ̇_j
+    - Kė - φ(r)], r = ė + Ke (4.22), giving ṙ = -φ(r) (4.27).
+
+    Needs the leader's velocity ϖ_j and acceleration ϖ̇_j (communicated).
+    """
+
+    leader_input: ClassVar[type] = VehicleState
+    output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    name: ClassVar[str] = "C2"
+
+    def __init__(self, settings: SlidingModeSettings | None = None) -> None:
+        self.settings = settings or SlidingModeSettings()
+
+    def reset(self) -> None:
+        return None
+
+    def step(
+        self,
+        t_s: float,
+        own: VehicleState,
+        leader: VehicleState,
+        setpoint: FormationSetpoint,
+        memory: None = None,
+    ) -> ControllerStep:
+        st = self.settings
+        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
+        vj, wj = leader.speed_mps, leader.turn_rate_rad_s
+        ldot = v * math.cos(gam) - vj * math.cos(eta)
+        etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
+        ed1 = setpoint.range_rate_mps - ldot
+        ed2 = setpoint.bearing_rate_rad_s - etadot
+        # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
+        t1, t2 = sliding_terms(
+            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2
+        )
+        r1 = ed1 + st.k1 * e1
+        r2 = ed2 + st.k2 * e2
+        w1 = -setpoint.range_accel_mps2 - t1 - st.k1 * ed1 - st.phi(r1)
+        w2 = -setpoint.bearing_accel_rad_s2 - t2 - st.k2 * ed2 - st.phi(r2)
+        out = finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2)
+        out.info["r1"] = r1
+        out.info["r2"] = r2
+        return out

@@ -1,0 +1,153 @@
+"""Vehicle models as pure functions: the holding-mode autopilot model (4.2)-(4.3) and the
+unicycle (2.1).
+
+State vector ``x = (north_m, east_m, heading_rad, speed_mps, turn_rate_rad_s, alt_m,
+climb_rate_mps)``, input ``u = (V_c, ω_c, h_c)``:
+
+    ẋ = V cos ψ,  ẏ = V sin ψ,  ψ̇ = ω                                  (4.2)
+    V̇ = (V_c - V)/τ_v,  ω̇ = (ω_c - ω)/τ_ω,  ḧ = -ḣ/τ_ha - (h - h_c)/τ_hb   (4.3)
+
+(the extraction lost the dots of (4.3); the altitude channel is read as the second-order
+response its text describes, with unit DC gain).  A time constant of 0 means the channel
+follows its command instantly (the controllers' design model); for the altitude channel
+τ_ha = τ_hb = 0 means h = h_c.  The unicycle is the same model with instantaneous
+channels, signed speed and no altitude dynamics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from uavform.errors import InvalidValueError
+from uavform.types import require_finite, wrap_pi
+
+# Gauss-Legendre 3-point nodes and weights on [0, 1]
+_GL_NODES = (0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0)
+_GL_WEIGHTS = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
+
+N, E, PSI, V, W, H, HDOT = range(7)
+
+
+@dataclass(frozen=True, slots=True)
+class HoldingParams:
+    """Autopilot time constants τ_v, τ_ω, τ_ha, τ_hb of (4.3), seconds (0 = instant)."""
+
+    tau_speed_s: float = 1.0
+    tau_turn_s: float = 0.5
+    tau_alt_a_s: float = 1.0
+    tau_alt_b_s: float = 4.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        for name in ("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s"):
+            if getattr(self, name) < 0.0:
+                raise InvalidValueError(name, getattr(self, name), ">= 0 (0 = instant)")
+        if (self.tau_alt_a_s == 0.0) != (self.tau_alt_b_s == 0.0):
+            raise InvalidValueError(
+                "tau_alt_a_s", self.tau_alt_a_s, "both altitude time constants > 0, or both 0"
+            )
+
+
+def holding_rhs(t: float, x: np.ndarray, u: np.ndarray, params: HoldingParams) -> np.ndarray:
+    """ẋ = f(t, x, u, params) of (4.2)-(4.3) for channels with τ > 0.
+
+    A channel with τ = 0 is algebraic (its state equals its command); its derivative is
+    reported as 0 here — use :class:`HoldingStep` to advance such a model.
+    """
+    _ = t
+    dx = np.zeros(7)
+    dx[N] = x[V] * math.cos(x[PSI])
+    dx[E] = x[V] * math.sin(x[PSI])
+    dx[PSI] = x[W]
+    if params.tau_speed_s > 0.0:
+        dx[V] = (u[0] - x[V]) / params.tau_speed_s
+    if params.tau_turn_s > 0.0:
+        dx[W] = (u[1] - x[W]) / params.tau_turn_s
+    dx[H] = x[HDOT]
+    if params.tau_alt_b_s > 0.0:
+        dx[HDOT] = -x[HDOT] / params.tau_alt_a_s - (x[H] - u[2]) / params.tau_alt_b_s
+    return dx
+
+
+class HoldingStep:
+    """Exact-in-the-linear-channels discrete step of (4.2)-(4.3) over ``dt_s``.
+
+    With the commands held over the step, V(s), ω(s), ψ(s), h(s) have closed forms (the
+    altitude command may ramp linearly: the autopilot's climb-rate governor); the position
+    integral ∫ V [cos ψ, sin ψ] ds is evaluated by 3-point Gauss-Legendre on each of
+    ``substeps`` sub-intervals (error O(h⁶)).  Pure: ``step`` returns a new tuple.
+    """
+
+    __slots__ = ("_alt", "_end", "_nodes", "dt_s", "params")
+
+    def __init__(self, params: HoldingParams, dt_s: float, substeps: int = 1) -> None:
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            raise InvalidValueError("dt_s", dt_s, "a finite number > 0")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise InvalidValueError("substeps", substeps, "an integer >= 1")
+        self.params = params
+        self.dt_s = dt_s
+        tv, tw = params.tau_speed_s, params.tau_turn_s
+        hs = dt_s / substeps
+
+        def lags(s: float) -> tuple[float, float, float]:
+            # V(s) = Vc + (V0 - Vc)·a;  ψ(s) = ψ0 + ωc·s + (ω0 - ωc)·b;  ω(s) = ωc + (ω0 - ωc)·c
+            a = math.exp(-s / tv) if tv > 0.0 else 0.0
+            b = tw * (1.0 - math.exp(-s / tw)) if tw > 0.0 else 0.0
+            c = math.exp(-s / tw) if tw > 0.0 else 0.0
+            return a, b, c
+
+        # the quadrature nodes are the same every step: precompute (weight·h, s, a(s), b(s))
+        nodes = []
+        for k in range(substeps):
+            for node, wgt in zip(_GL_NODES, _GL_WEIGHTS, strict=True):
+                s = (k + node) * hs
+                a, b, _ = lags(s)
+                nodes.append((wgt * hs, s, a, b))
+        self._nodes = tuple(nodes)
+        self._end = lags(dt_s)
+        if params.tau_alt_b_s > 0.0:
+            # augmented linear system z = [h, ḣ, h_c, ḣ_c]: ż = A z, exact over dt
+            ta, tb = params.tau_alt_a_s, params.tau_alt_b_s
+            A = np.array(
+                [[0, 1, 0, 0], [-1 / tb, -1 / ta, 1 / tb, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float
+            )
+            self._alt = tuple(map(tuple, scipy.linalg.expm(A * dt_s)[:2].tolist()))
+        else:
+            self._alt = None
+
+    def step(
+        self,
+        x: tuple[float, ...],
+        speed_cmd: float,
+        turn_cmd: float,
+        alt_cmd: float,
+        alt_cmd_rate: float = 0.0,
+    ) -> tuple[float, ...]:
+        """Advance ``x`` by ``dt_s`` with V_c, ω_c held and h_c(s) = alt_cmd + alt_cmd_rate·s."""
+        n, e, psi, v0, w0, h, hd = x
+        cos, sin = math.cos, math.sin
+        dv = v0 - speed_cmd
+        dw = w0 - turn_cmd
+        for wh, s, a, b in self._nodes:
+            vs = wh * (speed_cmd + dv * a)
+            ps = psi + turn_cmd * s + dw * b
+            n += vs * cos(ps)
+            e += vs * sin(ps)
+        a, b, c = self._end
+        v1 = speed_cmd + dv * a
+        w1 = turn_cmd + dw * c
+        psi1 = psi + turn_cmd * self.dt_s + dw * b
+        if self._alt is not None:
+            (a00, a01, a02, a03), (a10, a11, a12, a13) = self._alt
+            h1 = a00 * h + a01 * hd + a02 * alt_cmd + a03 * alt_cmd_rate
+            hd1 = a10 * h + a11 * hd + a12 * alt_cmd + a13 * alt_cmd_rate
+        else:
+            h1 = alt_cmd + alt_cmd_rate * self.dt_s
+            hd1 = alt_cmd_rate
+        psi1 = wrap_pi(psi1)
+        return (n, e, psi1, v1, w1, h1, hd1)

@@ -1,0 +1,121 @@
+"""A scenario as validated data: vehicles, formation graph, controllers, schedules.
+
+Pure data (no files): :mod:`uavform.app.config` builds a :class:`Scenario` from TOML and
+:mod:`uavform.app.runner` runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from uavform.errors import ConfigError
+from uavform.geometry import Edge, FormationGraph
+from uavform.hold import HoldMappingSettings
+from uavform.models import HoldingParams
+from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
+
+
+@dataclass(frozen=True, slots=True)
+class ScheduleSegment:
+    """From ``t_s`` on, a scripted vehicle is commanded (V_c, ω_c[, h_c]); ``set_heading_rad``
+    re-orients it at ``t_s`` (the Ch. 6 reference perturbations)."""
+
+    t_s: float
+    speed_mps: float
+    turn_rate_rad_s: float
+    alt_m: float | None = None
+    set_heading_rad: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class InitialSpec:
+    north_m: float
+    east_m: float
+    alt_m: float
+    heading_rad: float
+    speed_mps: float
+    turn_rate_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    id: str
+    kind: VehicleKind
+    initial: InitialSpec
+    limits: VehicleLimits
+    autopilot: HoldingParams
+    schedule: tuple[ScheduleSegment, ...] = ()
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A follower's controller: ``type`` is a registry name (C1, C2, C3, ...), ``settings``
+    the controller's validated settings object, ``period_s`` its update period (a multiple
+    of the scenario's control period), ``hold`` the hold-command mapping."""
+
+    type: str
+    settings: Any
+    period_s: float
+    hold: HoldMappingSettings = field(default_factory=HoldMappingSettings)
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    leader: str
+    follower: str
+    setpoint: FormationSetpoint | LeaderFrameOffset
+    controller: ControllerSpec
+    #: (t_s, new set point) changes at run time (§7.3.1)
+    setpoint_changes: tuple[tuple[float, FormationSetpoint | LeaderFrameOffset], ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    dt_s: float
+    substeps: int
+    vehicles: tuple[VehicleSpec, ...]
+    followers: tuple[FollowerSpec, ...]
+    graph: FormationGraph = field(init=False)
+
+    def __post_init__(self) -> None:
+        def as_setpoint(sp: FormationSetpoint | LeaderFrameOffset) -> FormationSetpoint | None:
+            try:
+                return sp if isinstance(sp, FormationSetpoint) else sp.to_setpoint()
+            except ValueError:
+                return None  # an offset ahead of the leader: fine for MPC trackers
+
+        ids = tuple(v.id for v in self.vehicles)
+        edges = []
+        for f in self.followers:
+            sp = as_setpoint(f.setpoint) or FormationSetpoint(1.0, math.pi)
+            edges.append(Edge(f.leader, f.follower, sp))
+        object.__setattr__(self, "graph", FormationGraph(ids, tuple(edges)))
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0.0):
+            raise ConfigError("control_period_s", self.dt_s, "a finite number > 0")
+        if not (math.isfinite(self.duration_s) and self.duration_s >= self.dt_s):
+            raise ConfigError("duration_s", self.duration_s, f">= control_period_s ({self.dt_s})")
+        for i, f in enumerate(self.followers):
+            ratio = f.controller.period_s / self.dt_s
+            if not (ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
+                raise ConfigError(
+                    f"formation[{i}].controller.period_s",
+                    f.controller.period_s,
+                    f"a whole multiple of control_period_s ({self.dt_s})",
+                )
+
+    def vehicle(self, vid: str) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        raise KeyError(vid)
+
+    def follower(self, vid: str) -> FollowerSpec | None:
+        for f in self.followers:
+            if f.follower == vid:
+                return f
+        return None

@@ -1,0 +1,256 @@
+"""States, commands, limits and set points shared by every layer.
+
+Conventions (docs/architecture.md): local NED about a configured home, x north, y east;
+heading ψ in radians from north, clockwise, wrapped to (-π, π]; ``alt_m`` positive up;
+SI units, unit and frame in every name.  All types are frozen dataclasses validated on
+construction: a bad value raises :class:`~uavform.errors.InvalidValueError` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import Enum
+
+from uavform.errors import InvalidValueError
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to (-π, π]."""
+    a = math.fmod(angle_rad + math.pi, TWO_PI)
+    if a <= 0.0:
+        a += TWO_PI
+    return a - math.pi
+
+
+def wrap_2pi(angle_rad: float) -> float:
+    """Wrap an angle to [0, 2π)."""
+    a = math.fmod(angle_rad, TWO_PI)
+    if a < 0.0:
+        a += TWO_PI
+    return 0.0 if a >= TWO_PI else a
+
+
+_FLOAT_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def require_finite(obj: object) -> None:
+    """Raise InvalidValueError for the first number field of a dataclass that is NaN/inf
+    (or not a number where a number is expected)."""
+    cls = type(obj)
+    names = _FLOAT_FIELDS.get(cls)
+    if names is None:
+        names = _FLOAT_FIELDS[cls] = tuple(
+            f.name
+            for f in fields(obj)  # type: ignore[arg-type]
+            if f.type in ("float", float, "float | None")
+        )
+    for name in names:
+        v = getattr(obj, name)
+        if v is None and _optional(cls, name):
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise InvalidValueError(name, v, "a finite number")
+        if not math.isfinite(v):
+            raise InvalidValueError(name, v, "a finite number")
+
+
+def _optional(cls: type, name: str) -> bool:
+    return any(f.name == name and "None" in str(f.type) for f in fields(cls))  # type: ignore[arg-type]
+
+
+def all_finite(*values: float) -> bool:
+    """Fast path: True when every value is a finite number (a sum of finite floats is
+    finite unless it overflows, and then the slow path decides)."""
+    try:
+        return math.isfinite(sum(values))
+    except TypeError:
+        return False
+
+
+class VehicleKind(Enum):
+    """What the lower layer is."""
+
+    FIXED_WING = "fixed_wing"  # holding-mode autopilot, forward speed only (4.2)-(4.3)
+    UNICYCLE = "unicycle"  # ground robot (2.1), forward and backward speed
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """Where a vehicle is and where it points, at time ``t_s`` — all that C3 may know of
+    its leader (thesis §4.3.3)."""
+
+    t_s: float
+    north_m: float
+    east_m: float
+    alt_m: float
+    heading_rad: float
+
+    def __post_init__(self) -> None:
+        if not all_finite(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad):
+            require_finite(self)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """Full planar-plus-altitude state of a vehicle under a holding-mode autopilot (4.2)-(4.3).
+
+    ``speed_mps`` is the speed along the path (negative: a UGV reversing);
+    ``speed_rate_mps2`` and ``turn_accel_rad_s2`` are V̇ and ω̇ (what C2 needs of its leader).
+    """
+
+    t_s: float
+    north_m: float
+    east_m: float
+    alt_m: float
+    heading_rad: float
+    speed_mps: float
+    turn_rate_rad_s: float
+    climb_rate_mps: float = 0.0
+    speed_rate_mps2: float = 0.0
+    turn_accel_rad_s2: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all_finite(
+            self.t_s,
+            self.north_m,
+            self.east_m,
+            self.alt_m,
+            self.heading_rad,
+            self.speed_mps,
+            self.turn_rate_rad_s,
+            self.climb_rate_mps,
+            self.speed_rate_mps2,
+            self.turn_accel_rad_s2,
+        ):
+            require_finite(self)
+
+    def pose(self) -> Pose:
+        return Pose(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad)
+
+
+@dataclass(frozen=True, slots=True)
+class HoldCommand:
+    """Speed, turn-rate and altitude hold commands to the autopilot (4.3): V_c, ω_c, h_c."""
+
+    speed_mps: float
+    turn_rate_rad_s: float
+    alt_m: float
+
+    def __post_init__(self) -> None:
+        if not all_finite(self.speed_mps, self.turn_rate_rad_s, self.alt_m):
+            require_finite(self)
+
+
+@dataclass(frozen=True, slots=True)
+class Saturation:
+    """Which channels of a command the vehicle (or mapping) clipped to its limits."""
+
+    speed: bool = False
+    turn_rate: bool = False
+    alt_rate: bool = False
+
+    @property
+    def any(self) -> bool:
+        return self.speed or self.turn_rate or self.alt_rate
+
+    @staticmethod
+    def of(speed: bool = False, turn_rate: bool = False, alt_rate: bool = False) -> Saturation:
+        """A shared instance (Saturation values are immutable; avoids an allocation per step)."""
+        return _SATURATIONS[(bool(speed), bool(turn_rate), bool(alt_rate))]
+
+
+_SATURATIONS = {
+    (a, b, c): Saturation(a, b, c) for a in (False, True) for b in (False, True) for c in (False, True)
+}
+NO_SATURATION = _SATURATIONS[(False, False, False)]
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleLimits:
+    """What the autopilot enforces: speed range, |turn rate|, climb and sink rates."""
+
+    min_speed_mps: float = 12.0
+    max_speed_mps: float = 35.0
+    max_turn_rate_rad_s: float = 0.5
+    max_climb_rate_mps: float = 5.0
+    max_sink_rate_mps: float = 5.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not self.max_speed_mps > self.min_speed_mps:
+            raise InvalidValueError(
+                "max_speed_mps", self.max_speed_mps, f"> min_speed_mps ({self.min_speed_mps})"
+            )
+        for name in ("max_turn_rate_rad_s", "max_climb_rate_mps", "max_sink_rate_mps"):
+            if not getattr(self, name) > 0.0:
+                raise InvalidValueError(name, getattr(self, name), "> 0")
+
+    def clamp(self, cmd: HoldCommand) -> tuple[HoldCommand, Saturation]:
+        """Clip a command to the limits; report which channels were clipped."""
+        v, w = cmd.speed_mps, cmd.turn_rate_rad_s
+        wmax = self.max_turn_rate_rad_s
+        if self.min_speed_mps <= v <= self.max_speed_mps and -wmax <= w <= wmax:
+            return cmd, NO_SATURATION
+        vc = min(max(v, self.min_speed_mps), self.max_speed_mps)
+        wc = min(max(w, -wmax), wmax)
+        return HoldCommand(vc, wc, cmd.alt_m), Saturation.of(vc != v, wc != w)
+
+
+@dataclass(frozen=True, slots=True)
+class FormationSetpoint:
+    """Desired formation F^d_jk = [l^d, η^d] (4.5) with its time derivatives, plus the
+    altitude offset from the leader (the thesis flies a common altitude).
+
+    l^d > 0; η^d ∈ [π/2, 3π/2] (the follower is abreast of or behind its leader).
+    """
+
+    range_m: float
+    bearing_rad: float
+    alt_offset_m: float = 0.0
+    range_rate_mps: float = 0.0
+    bearing_rate_rad_s: float = 0.0
+    range_accel_mps2: float = 0.0
+    bearing_accel_rad_s2: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not self.range_m > 0.0:
+            raise InvalidValueError("range_m", self.range_m, "> 0 (l^d of (4.5))")
+        if not (math.pi / 2 - 1e-12 <= self.bearing_rad <= 1.5 * math.pi + 1e-12):
+            raise InvalidValueError(
+                "bearing_rad", self.bearing_rad, "within [π/2, 3π/2] = [1.5708, 4.7124] (4.5)"
+            )
+
+    def to_offset(self) -> LeaderFrameOffset:
+        """(l, η) → (Δx, Δy) in the leader's frame: Δx = l cos η, Δy = l sin η."""
+        return LeaderFrameOffset(
+            self.range_m * math.cos(self.bearing_rad),
+            self.range_m * math.sin(self.bearing_rad),
+            self.alt_offset_m,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LeaderFrameOffset:
+    """Desired follower position in the leader's body frame (Chapters 5 and 7):
+    ``forward_m`` along the leader's heading, ``right_m`` 90° clockwise from it (so a
+    negative ``forward_m`` is behind).  The thesis writes this F^d = [Δx, Δy]."""
+
+    forward_m: float
+    right_m: float
+    alt_offset_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+
+    def to_setpoint(self) -> FormationSetpoint:
+        """(Δx, Δy) → (l, η) with η in [0, 2π); raises if the point is ahead of the leader
+        (η outside [π/2, 3π/2]) or on it (l = 0)."""
+        return FormationSetpoint(
+            math.hypot(self.forward_m, self.right_m),
+            wrap_2pi(math.atan2(self.right_m, self.forward_m)),
+            self.alt_offset_m,
+        )
