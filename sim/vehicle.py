@@ -3,6 +3,7 @@ unicycle, wrapped as a :class:`~uavform.autopilot.HoldingAutopilot` for lockstep
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 from uavform.autopilot import AutopilotMode
@@ -77,6 +78,12 @@ class SimVehicle:
             0.0,
         )
         self._cmd = HoldCommand(initial.speed_mps, initial.turn_rate_rad_s, initial.alt_m)
+        # dead time: the speed/turn commands reach the dynamics this many periods late
+        self._delay_steps = round(params.dead_time_s / dt_s)
+        self._pipeline: deque[tuple[float, float]] = deque(
+            [(initial.speed_mps, initial.turn_rate_rad_s / params.turn_rate_gain)]
+            * self._delay_steps
+        )
         self._alt_ref = initial.alt_m
         self._prev_v = initial.speed_mps
         self._prev_w = initial.turn_rate_rad_s
@@ -112,12 +119,19 @@ class SimVehicle:
             return self._state
         n, e, psi, v, w, h, hd = self._x
         p = self.params
-        if p.tau_speed_s > 0.0:
-            vdot = (self._cmd.speed_mps - v) / p.tau_speed_s
-        else:
-            vdot = (v - self._prev_v) / self.dt_s
+        # the input acting over the next period (the dead-time pipeline's head)
+        v_in, w_in = (
+            self._pipeline[0]
+            if self._delay_steps
+            else (
+                self._cmd.speed_mps,
+                self._cmd.turn_rate_rad_s,
+            )
+        )
+        # V̇, ω̇ from (4.3); with an instantaneous channel, the last step's difference
+        vdot = (v_in - v) / p.tau_speed_s if p.tau_speed_s > 0.0 else (v - self._prev_v) / self.dt_s
         if p.tau_turn_s > 0.0:
-            wdot = (self._cmd.turn_rate_rad_s - w) / p.tau_turn_s
+            wdot = (w_in * p.turn_rate_gain - w) / p.tau_turn_s
         else:
             wdot = (w - self._prev_w) / self.dt_s
         self._state = VehicleState(self.t_s, n, e, h, psi, v, w, hd, vdot, wdot)
@@ -149,9 +163,14 @@ class SimVehicle:
                 sat = self.last_saturation
                 self.last_saturation = Saturation.of(sat.speed, sat.turn_rate, self._alt_saturated)
         self._prev_v, self._prev_w = self._x[3], self._x[4]
-        self._x = self._stepper.step(
-            self._x, cmd.speed_mps, cmd.turn_rate_rad_s, self._alt_ref, rate
-        )
+        v_in, w_in = cmd.speed_mps, cmd.turn_rate_rad_s
+        if self._delay_steps:
+            self._pipeline.append((v_in, w_in))
+            v_in, w_in = self._pipeline.popleft()
+        gain = self.params.turn_rate_gain
+        if gain != 1.0:
+            w_in *= gain
+        self._x = self._stepper.step(self._x, v_in, w_in, self._alt_ref, rate)
         self._alt_ref += rate * dt
         self._k += 1
         self.t_s = self._t0_s + self._k * dt

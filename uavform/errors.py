@@ -26,7 +26,9 @@ class InvalidValueError(UavformError, ValueError):
 
     def at(self, prefix: str) -> InvalidValueError:
         """The same error with ``prefix.`` in front of the field name."""
-        return type(self)(f"{prefix}.{self.field}" if prefix else self.field, self.value, self.allowed)
+        return type(self)(
+            f"{prefix}.{self.field}" if prefix else self.field, self.value, self.allowed
+        )
 
 
 class ConfigError(InvalidValueError):

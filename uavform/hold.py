@@ -1,19 +1,25 @@
 """From a controller's output to a :class:`~uavform.types.HoldCommand` within limits.
 
 C1-C3 output u_k = [V̇_k, ω_k] for the dynamically extended system (4.12): the speed
-channel is a *rate*.  The mapping closes the dynamic extension with an integrator
+channel is a *rate*, the turn channel a turn rate.  The autopilot answers hold commands
+with the lags of (4.3).  The mapping (docs/hold_mapping.md):
 
-    V_ref ← clip(V_ref + V̇_k·δT, V_min, V_max)      (clamped: no wind-up)
-    V_c   = clip(V_ref + τ̂_v·V̇_k, V_min, V_max)     (lead for the autopilot's lag (4.3))
-    ω_c   = clip(ω_k, ±ω_max)
+    V_ref ← clip(V_ref + V̇_k·δT, V_min, V_max)               dynamic-extension integrator,
+                                                              clamped: no wind-up
+    V_c   = clip(V_ref + τ̂_v·V̇_k + k_v·(V_ref - V), V_min, V_max)   lead for τ_v
+    ω_d   = clip(ω_k, ±ω_max)
+    ω_c   = clip(ω_d + τ̂_ω·ω̇_d + k_ω·(ω_d - ω), ±ω_max)      lead for τ_ω (ω̇_d: filtered
+                                                              difference of ω_d)
 
-``tau_speed_s`` (τ̂_v) is the speed time constant the mapping assumes of the autopilot;
-with τ̂_v equal to the true τ_v the speed channel realises V̇_k exactly whenever no limit
-is active.  The integrator is also pulled towards the measured speed with time constant
-``speed_ref_bleed_s`` so that, when the autopilot cannot follow (a gain error, a rate
-limit, a refused command), V_ref cannot drift away from reality.
+τ̂_v, τ̂_ω are the autopilot time constants the mapping assumes (nominal values; the
+closed loops tolerate τ_v ∈ [0.5, 2] s, τ_ω ∈ [0.25, 1] s with τ̂ = 1 s, 0.5 s).  With
+τ̂ equal to the true τ and no limit active, the autopilot realises u_k exactly, so the
+closed loop is the thesis' design loop.  ``speed_ref_bleed_s`` optionally pulls V_ref
+towards the measured speed, for autopilots that cannot follow (gain error, refusal).
 
 The MPC family outputs velocities [v, ω]: they are clipped and sent as they are.
+Saturation is reported when the controller's demand could not be met: the integrator
+or a command clipped.
 """
 
 from __future__ import annotations
@@ -30,23 +36,31 @@ from uavform.types import HoldCommand, Saturation, VehicleLimits, VehicleState, 
 class HoldMappingSettings:
     """How controller outputs become hold commands (see module docstring)."""
 
-    tau_speed_s: float = 0.0
+    tau_speed_s: float = 0.0  # τ̂_v
+    tau_turn_s: float = 0.0  # τ̂_ω
+    speed_gain: float = 0.0  # k_v
+    turn_rate_gain: float = 0.0  # k_ω
+    turn_filter_s: float = 0.05  # time constant of the ω̇_d filter (0 = raw difference)
     speed_ref_bleed_s: float = 0.0  # 0 = off
-    tau_turn_s: float = 0.0
-    turn_rate_gain: float = 0.0
-    speed_gain: float = 0.0
-    turn_filter_s: float = 0.05
 
     def __post_init__(self) -> None:
         require_finite(self)
-        for name in ("tau_speed_s", "speed_ref_bleed_s", "tau_turn_s", "turn_rate_gain", "speed_gain", "turn_filter_s"):
+        for name in (
+            "tau_speed_s",
+            "tau_turn_s",
+            "speed_gain",
+            "turn_rate_gain",
+            "turn_filter_s",
+            "speed_ref_bleed_s",
+        ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
 
 
 @dataclass(frozen=True, slots=True)
 class HoldMemory:
-    """The dynamic extension's integrator state V_ref."""
+    """The mapping's memory: the dynamic extension's integrator V_ref and the turn-rate
+    demand ω_d with its filtered rate ω̇_d."""
 
     speed_ref_mps: float
     turn_des_rad_s: float = 0.0
@@ -87,23 +101,25 @@ class HoldMapper:
         if isinstance(output, VelocityInput):
             v_want, w_want = output.speed_mps, output.turn_rate_rad_s
             vc = _clip(v_want, vmin, vmax)
-            new_memory = HoldMemory(vc)
-        else:
-            st = self.settings
-            a = output.speed_rate_mps2
-            w_want = output.turn_rate_rad_s
-            ref = memory.speed_ref_mps + a * self.dt_s
-            if st.speed_ref_bleed_s > 0.0:
-                ref += (own.speed_mps - ref) * min(1.0, self.dt_s / st.speed_ref_bleed_s)
-            ref = _clip(ref, vmin, vmax)
-            v_want = ref + st.tau_speed_s * a + st.speed_gain * (ref - own.speed_mps)
-            vc = _clip(v_want, vmin, vmax)
-            wd = _clip(w_want, -wmax, wmax)
-            raw = (wd - memory.turn_des_rad_s) / self.dt_s
-            f = min(1.0, self.dt_s / st.turn_filter_s) if st.turn_filter_s > 0 else 1.0
-            wdot = memory.turn_des_rate_rad_s2 + f * (raw - memory.turn_des_rate_rad_s2)
-            w_want = wd + st.tau_turn_s * wdot + st.turn_rate_gain * (wd - own.turn_rate_rad_s)
-            new_memory = HoldMemory(ref, wd, wdot)
+            wc = _clip(w_want, -wmax, wmax)
+            sat = Saturation.of(vc != v_want, wc != w_want)
+            return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(vc, wc), sat
+        st = self.settings
+        a = output.speed_rate_mps2
+        ref = memory.speed_ref_mps + a * self.dt_s
+        if st.speed_ref_bleed_s > 0.0:
+            ref += (own.speed_mps - ref) * min(1.0, self.dt_s / st.speed_ref_bleed_s)
+        ref_c = _clip(ref, vmin, vmax)
+        v_want = ref_c + st.tau_speed_s * a + st.speed_gain * (ref_c - own.speed_mps)
+        vc = _clip(v_want, vmin, vmax)
+        # turn channel: ω_d (clipped) plus lead τ̂_ω·ω̇_d (filtered difference) plus an inner
+        # proportional loop on the measured turn rate
+        w_raw = output.turn_rate_rad_s
+        wd = _clip(w_raw, -wmax, wmax)
+        raw_rate = (wd - memory.turn_des_rad_s) / self.dt_s
+        f = min(1.0, self.dt_s / st.turn_filter_s) if st.turn_filter_s > 0.0 else 1.0
+        wdot = memory.turn_des_rate_rad_s2 + f * (raw_rate - memory.turn_des_rate_rad_s2)
+        w_want = wd + st.tau_turn_s * wdot + st.turn_rate_gain * (wd - own.turn_rate_rad_s)
         wc = _clip(w_want, -wmax, wmax)
-        sat = Saturation(speed=vc != v_want, turn_rate=wc != w_want)
-        return HoldCommand(vc, wc, alt_cmd_m), new_memory, sat
+        sat = Saturation.of(ref_c != ref or vc != v_want, wd != w_raw or wc != w_want)
+        return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(ref_c, wd, wdot), sat

@@ -34,18 +34,28 @@ N, E, PSI, V, W, H, HDOT = range(7)
 
 @dataclass(frozen=True, slots=True)
 class HoldingParams:
-    """Autopilot time constants τ_v, τ_ω, τ_ha, τ_hb of (4.3), seconds (0 = instant)."""
+    """Autopilot time constants τ_v, τ_ω, τ_ha, τ_hb of (4.3), seconds (0 = instant).
+
+    Two non-idealities of real autopilots (ARCHITECTURE.md, measured on ArduPlane) can be
+    added to the model for robustness studies: a transport ``dead_time_s`` on the speed and
+    turn-rate commands and an airframe ``turn_rate_gain`` (steady ω = gain·ω_c; ArduPlane
+    flies ≈ 0.75).  The thesis model has 0 and 1.
+    """
 
     tau_speed_s: float = 1.0
     tau_turn_s: float = 0.5
     tau_alt_a_s: float = 1.0
     tau_alt_b_s: float = 4.0
+    dead_time_s: float = 0.0
+    turn_rate_gain: float = 1.0
 
     def __post_init__(self) -> None:
         require_finite(self)
-        for name in ("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s"):
+        for name in ("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s", "dead_time_s"):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0 (0 = instant)")
+        if not 0.0 < self.turn_rate_gain <= 2.0:
+            raise InvalidValueError("turn_rate_gain", self.turn_rate_gain, "within (0, 2]")
         if (self.tau_alt_a_s == 0.0) != (self.tau_alt_b_s == 0.0):
             raise InvalidValueError(
                 "tau_alt_a_s", self.tau_alt_a_s, "both altitude time constants > 0, or both 0"

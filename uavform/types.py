@@ -163,7 +163,10 @@ class Saturation:
 
 
 _SATURATIONS = {
-    (a, b, c): Saturation(a, b, c) for a in (False, True) for b in (False, True) for c in (False, True)
+    (a, b, c): Saturation(a, b, c)
+    for a in (False, True)
+    for b in (False, True)
+    for c in (False, True)
 }
 NO_SATURATION = _SATURATIONS[(False, False, False)]
 

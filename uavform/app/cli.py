@@ -94,7 +94,9 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
     try:
         mod = importlib.import_module("uavform.app.mavlink_run")
     except ImportError:
-        raise InvalidValueError("--via", args.via, "lockstep (mavlink runs not built yet)") from None
+        raise InvalidValueError(
+            "--via", args.via, "lockstep (mavlink runs not built yet)"
+        ) from None
     return mod.simulate(args)
 
 

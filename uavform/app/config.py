@@ -68,6 +68,17 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             except ConfigError as e:
                 errors.append(e)
         raise errors[0]
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(path, value, "an array")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(path, value, f"an array of {len(args)} values")
+        return tuple(
+            _convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(path, value, "a number")
@@ -195,8 +206,10 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         kind = _convert(VehicleKind, _require(v, "kind", path, "a kind"), f"{path}.kind")
         initial = build(InitialSpec, _require(v, "initial", path, "a table"), f"{path}.initial")
         limits = build(VehicleLimits, v.get("limits", {}), f"{path}.limits")
-        default_ap = {} if kind is VehicleKind.FIXED_WING else dict.fromkeys(
-            ("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s"), 0.0
+        default_ap = (
+            {}
+            if kind is VehicleKind.FIXED_WING
+            else dict.fromkeys(("tau_speed_s", "tau_turn_s", "tau_alt_a_s", "tau_alt_b_s"), 0.0)
         )
         autopilot = build(HoldingParams, v.get("autopilot", default_ap), f"{path}.autopilot")
         raw_sched = v.get("schedule", [])
@@ -226,9 +239,11 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         raise ConfigError("formation", raw_form, "an array of [[formation]] tables")
     followers = []
     for i, f in enumerate(raw_form):
-        path = f"formation.{f['follower']}" if isinstance(f, Mapping) and isinstance(
-            f.get("follower"), str
-        ) else f"formation.{i}"
+        path = (
+            f"formation.{f['follower']}"
+            if isinstance(f, Mapping) and isinstance(f.get("follower"), str)
+            else f"formation.{i}"
+        )
         _check_keys(f, _FOLLOWER_KEYS, path)
         leader = _convert(str, _require(f, "leader", path, "a vehicle id"), f"{path}.leader")
         follower = _convert(str, _require(f, "follower", path, "a vehicle id"), f"{path}.follower")
@@ -328,9 +343,7 @@ def _list_index(node: list[Any], part: str, where: str) -> int:
     for i, item in enumerate(node):
         if isinstance(item, dict) and part in (item.get("id"), item.get("follower")):
             return i
-    names = [
-        item.get("id") or item.get("follower") for item in node if isinstance(item, dict)
-    ]
+    names = [item.get("id") or item.get("follower") for item in node if isinstance(item, dict)]
     raise ConfigError(where, part, f"an index or one of {names}")
 
 

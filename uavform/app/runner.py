@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from sim.vehicle import InitialState, SimVehicle
 from uavform.controllers import registry
-from uavform.controllers.base import ControllerStep, Event, LeaderPlan, VelocityInput
-from uavform.geometry import relative
+from uavform.controllers.base import ControllerStep, Event, LeaderPlan
 from uavform.hold import HoldMapper
 from uavform.scenario import FollowerSpec, Scenario, ScheduleSegment
 from uavform.types import (
@@ -80,7 +79,6 @@ class RunResult:
     rows: list[tuple[Any, ...]]
     followers: dict[str, FollowerSummary]
     steps: int
-    plans: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         controllers = sorted({f.controller for f in self.followers.values()})
@@ -89,6 +87,7 @@ class RunResult:
             "controller": controllers[0] if len(controllers) == 1 else controllers,
             "duration_s": self.scenario.duration_s,
             "control_period_s": self.scenario.dt_s,
+            "formation_levels": dict(self.scenario.graph.levels()),
             "followers": {k: v.as_dict() for k, v in self.followers.items()},
         }
 
@@ -125,6 +124,7 @@ class _Follower:
         "leader_kind",
         "memory",
         "name",
+        "plan_dt_s",
         "setpoint_kind",
         "spec",
         "stats",
@@ -140,7 +140,9 @@ class _Follower:
         self.hold = HoldMapper(vehicle.limits, spec.controller.period_s, spec.controller.hold)
         self.hold_memory = self.hold.reset(vehicle.latest_state())
         self.leader_kind = getattr(self.controller, "leader_input", VehicleState)
-        self.setpoint_kind = getattr(self.controller, "setpoint_input", FormationSetpoint)
+        self.setpoint_kind = getattr(self.controller, "setpoint_input", None)
+        # spacing of the plans this controller publishes and expects (its own δT)
+        self.plan_dt_s = float(getattr(spec.controller.settings, "dt_s", spec.controller.period_s))
         self.last: tuple[HoldCommand, ControllerStep] | None = None
         self.stats: dict[str, Any] = {
             "events": {},
@@ -172,7 +174,9 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None) -> 
         i = v.initial
         vehicles[v.id] = SimVehicle(
             v.kind,
-            InitialState(i.north_m, i.east_m, i.alt_m, i.heading_rad, i.speed_mps, i.turn_rate_rad_s),
+            InitialState(
+                i.north_m, i.east_m, i.alt_m, i.heading_rad, i.speed_mps, i.turn_rate_rad_s
+            ),
             v.limits,
             v.autopilot,
             dt,
@@ -185,7 +189,10 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None) -> 
         for vid in scenario.graph.topological_order()
     ]
     next_segment = dict.fromkeys(scripted, 0)
-    plans: dict[str, tuple[tuple[float, float], ...]] = {}
+    # published plans (§5.3 step 2(d)): vehicle → (start t_s, spacing s, inputs); a plan
+    # computed during a tick is transmitted over the interval, visible from the next tick
+    plans: dict[str, tuple[float, float, tuple[tuple[float, float], ...]]] = {}
+    pending: dict[str, tuple[float, float, tuple[tuple[float, float], ...]]] = {}
     n_steps = round(scenario.duration_s / dt)
     rows: list[tuple[Any, ...]] = []
     append = rows.append
@@ -207,19 +214,41 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None) -> 
                 st = veh.latest_state()
                 cmd = veh.command
                 append(
-                    (t, vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
-                     st.turn_rate_rad_s, cmd.speed_mps, cmd.turn_rate_rad_s, cmd.alt_m,
-                     "", "", "", "", "", "", "", int(veh.last_saturation.any), "")
+                    (
+                        t,
+                        vid,
+                        st.north_m,
+                        st.east_m,
+                        st.alt_m,
+                        st.heading_rad,
+                        st.speed_mps,
+                        st.turn_rate_rad_s,
+                        cmd.speed_mps,
+                        cmd.turn_rate_rad_s,
+                        cmd.alt_m,
+                        "",
+                        "",
+                        "",
+                        "",
+                        "",
+                        "",
+                        "",
+                        int(veh.last_saturation.any),
+                        "",
+                    )
                 )
                 continue
             st = veh.latest_state()
             lst = vehicles[fol.leader].latest_state()
             sp = _setpoint_at(fol.spec, t) if fol.spec.setpoint_changes else fol.spec.setpoint
             if fol.last is None or k % fol.every == 0:
-                _control(fol, t, st, lst, sp, plans, scripted, vid)
+                _control(fol, t, st, lst, sp, plans, pending, scripted, vid)
             cmd, res = fol.last
             veh.send(cmd)
             _log_follower(append, t, vid, st, lst, sp, cmd, res, fol, dt, veh)
+        if pending:
+            plans.update(pending)
+            pending.clear()
         if k < n_steps:
             for veh in all_vehicles:
                 veh.advance()
@@ -254,7 +283,8 @@ def _control(
     st: VehicleState,
     lst: VehicleState,
     sp: FormationSetpoint | LeaderFrameOffset,
-    plans: dict[str, tuple[tuple[float, float], ...]],
+    plans: dict[str, tuple[float, float, tuple[tuple[float, float], ...]]],
+    pending: dict[str, tuple[float, float, tuple[tuple[float, float], ...]]],
     scripted: dict[str, tuple[ScheduleSegment, ...]],
     vid: str,
 ) -> None:
@@ -263,9 +293,16 @@ def _control(
     if kind is Pose:
         lead_in: Any = lst.pose()
     elif kind is LeaderPlan:
-        period = fol.spec.controller.period_s
-        lp = plans.get(fol.leader) or _schedule_plan(scripted.get(fol.leader, ()), t, period, 32)
-        lead_in = LeaderPlan(lst, lp, period)
+        if fol.leader in scripted:
+            pdt = fol.plan_dt_s
+            lp = _schedule_plan(scripted[fol.leader], t, pdt, 64)
+        elif fol.leader in plans:
+            start, pdt, inputs = plans[fol.leader]
+            drop = max(0, math.floor((t - start) / pdt + 1e-9))
+            lp = inputs[drop:]
+        else:
+            pdt, lp = fol.plan_dt_s, ()
+        lead_in = LeaderPlan(lst, lp, pdt)
     else:
         lead_in = lst
     if fol.setpoint_kind is LeaderFrameOffset and isinstance(sp, FormationSetpoint):
@@ -276,7 +313,10 @@ def _control(
         sp_in = sp
     res = fol.controller.step(t, st, lead_in, sp_in, fol.memory)
     fol.memory = res.memory
-    plans[vid] = res.plan
+    if res.plan:
+        start = res.info.get("plan_start_t_s", t + fol.plan_dt_s)
+        if vid not in plans or plans[vid][0] != start:
+            pending[vid] = (start, fol.plan_dt_s, tuple(res.plan))
     cmd, fol.hold_memory, sat = fol.hold.map(
         res.output, st, lst.alt_m + sp.alt_offset_m, fol.hold_memory
     )
@@ -331,9 +371,28 @@ def _log_follower(
     u1, u2 = res.output.as_tuple()
     events = "|".join(sorted(e.value for e in res.events)) if res.events else ""
     append(
-        (t, vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
-         st.turn_rate_rad_s, v, w, cmd.alt_m, fol.leader, rng, brg, e_l, e_b, u1, u2,
-         int(veh.last_saturation.any), events)
+        (
+            t,
+            vid,
+            st.north_m,
+            st.east_m,
+            st.alt_m,
+            st.heading_rad,
+            st.speed_mps,
+            st.turn_rate_rad_s,
+            v,
+            w,
+            cmd.alt_m,
+            fol.leader,
+            rng,
+            brg,
+            e_l,
+            e_b,
+            u1,
+            u2,
+            int(veh.last_saturation.any),
+            events,
+        )
     )
 
 

@@ -104,7 +104,7 @@ def s_terms(
     l: float, eta: float, gamma: float, v: float, vj: float, wj: float, vj_dot: float, wj_dot: float
 ) -> tuple[float, float]:
     """S = [s1, s2] of (4.13), written as the thesis prints it."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
+    sg = math.sin(gamma)
     se, ce = math.sin(eta), math.cos(eta)
     s1 = (
         v * v * sg * sg / l

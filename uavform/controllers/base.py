@@ -110,6 +110,8 @@ class Controller(Protocol):
     leader_input: ClassVar[type[VehicleState] | type[Pose]]
     #: what the output vector means.
     output_kind: ClassVar[OutputKind]
+    # optional: ``setpoint_input`` (FormationSetpoint or LeaderFrameOffset) — the runner
+    # converts the configured set point to it; absent = passed as configured.
 
     def reset(self) -> Any: ...
 

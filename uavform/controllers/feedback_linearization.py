@@ -34,6 +34,7 @@ class FeedbackLinearizationController:
 
     leader_input: ClassVar[type] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C1"
 
     def __init__(self, settings: FeedbackLinearizationSettings | None = None) -> None:

@@ -31,6 +31,18 @@ _REGISTRY: dict[str, tuple[str, str, str, str]] = {
         "RobustSettings",
         "robust (4.30)/(5.11); needs only the leader's pose",
     ),
+    "SBC": (
+        "uavform.controllers.sbc",
+        "SBCController",
+        "SBCSettings",
+        "separation-bearing controller (5.9)-(5.10); needs leader velocity, forward only",
+    ),
+    "DMPC": (
+        "uavform.controllers.dual_mode_mpc",
+        "DualModeMPC",
+        "DualModeSettings",
+        "dual-mode MPC (§5.3) with SBC or robust terminal controller",
+    ),
 }
 
 

@@ -125,6 +125,7 @@ class RobustController:
 
     leader_input: ClassVar[type] = Pose
     output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C3"
 
     def __init__(self, settings: RobustSettings | None = None) -> None:

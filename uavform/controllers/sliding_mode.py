@@ -62,6 +62,7 @@ class SlidingModeController:
 
     leader_input: ClassVar[type] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
+    setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C2"
 
     def __init__(self, settings: SlidingModeSettings | None = None) -> None:

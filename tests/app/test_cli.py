@@ -1,0 +1,250 @@
+"""The ``uavform simulate`` command: outputs, overrides and bad input."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uavform.app import config
+from uavform.app.cli import main
+from uavform.app.runner import LOG_COLUMNS
+
+CFG = config.resolve("ch4_c1_circle")
+SHORT = ["--set", "scenario.duration_s=5.0", "--set", "scenario.control_period_s=0.05"]
+REQUIRED_LOG = (
+    "t_s", "vehicle", "north_m", "east_m", "alt_m", "heading_rad", "speed_mps",
+    "turn_rate_rad_s", "cmd_speed_mps", "cmd_turn_rate_rad_s", "cmd_alt_m", "leader",
+    "range_m", "bearing_rad", "range_error_m", "bearing_error_rad", "u1", "u2",
+)  # fmt: skip
+REQUIRED_SUMMARY = (
+    "leader", "final_range_error_m", "final_bearing_error_rad", "settle_time_s",
+    "max_abs_cmd_speed_mps", "max_abs_cmd_turn_rate_rad_s", "min_range_m", "control_energy",
+)  # fmt: skip
+
+
+def test_simulate_writes_log_summary_and_plots(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", *SHORT]) == 0
+    with open(out / "log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert set(REQUIRED_LOG) <= set(rows[0]) and list(rows[0]) == list(LOG_COLUMNS)
+    n_steps = round(5.0 / 0.05) + 1
+    assert len(rows) == 2 * n_steps  # one row per vehicle per control step
+    wing = [r for r in rows if r["vehicle"] == "wing"]
+    assert all(r["leader"] == "leader" for r in wing)
+    assert all(r["u1"] != "" and r["range_m"] != "" for r in wing)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "ch4_c1_circle" and summary["controller"] == "C1"
+    assert summary["duration_s"] == 5.0
+    assert set(REQUIRED_SUMMARY) <= set(summary["followers"]["wing"])
+    # control energy is Σ‖u‖²·dt over the hold commands actually sent
+    energy = sum(
+        (float(r["cmd_speed_mps"]) ** 2 + float(r["cmd_turn_rate_rad_s"]) ** 2) * 0.05 for r in wing
+    )
+    assert summary["followers"]["wing"]["control_energy"] == pytest.approx(energy, rel=1e-9)
+    for png in ("trajectories", "commands", "errors", "relative"):
+        data = (out / f"{png}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["out"] == str(out)
+
+
+def test_set_overrides_any_field(tmp_path):
+    out = tmp_path / "run"
+    args = [
+        "simulate",
+        str(CFG),
+        "--out",
+        str(out),
+        "--quiet",
+        "--no-plots",
+        *SHORT,
+        "--set",
+        "formation.wing.controller.type=C3",
+        "--set",
+        "vehicles.wing.initial.speed_mps=25",
+    ]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controller"] == "C3"
+    with open(out / "log.csv") as fh:
+        first_wing = next(r for r in csv.DictReader(fh) if r["vehicle"] == "wing")
+    assert float(first_wing["speed_mps"]) == 25.0
+
+
+def test_list_shows_bundled(capsys):
+    assert main(["simulate", "--list"]) == 0
+    text = capsys.readouterr().out
+    for name in (
+        "thesis/ch4_c1_circle",
+        "thesis/ch4_c2_turns",
+        "thesis/ch4_c3_turns",
+        "thesis/ch5_robust_backward",
+    ):
+        assert name in text
+
+
+def test_failed_run_keeps_previous_output(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots", *SHORT]) == 0
+    before = (out / "summary.json").read_bytes()
+    import uavform.app.outputs as outputs
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(outputs, "write_summary", boom)
+    with pytest.raises(RuntimeError):
+        main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots", *SHORT])
+    assert (out / "summary.json").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary left
+
+
+BASE = CFG.read_text()
+
+BAD = [
+    # (description, toml text transform or --set list, field expected in the message)
+    ("unknown key", ["--set", "vehicles.wing.initial.colour=3"], "vehicles.wing.initial.colour"),
+    ("unknown top key", ["--set", "extra=1"], "extra"),
+    (
+        "bearing out of range",
+        ["--set", "formation.wing.setpoint.bearing_rad=1.0"],
+        "formation.wing.setpoint.bearing_rad",
+    ),
+    (
+        "range zero",
+        ["--set", "formation.wing.setpoint.range_m=0"],
+        "formation.wing.setpoint.range_m",
+    ),
+    (
+        "range negative",
+        ["--set", "formation.wing.setpoint.range_m=-5"],
+        "formation.wing.setpoint.range_m",
+    ),
+    (
+        "tau negative",
+        ["--set", "vehicles.wing.autopilot.tau_turn_s=-0.1"],
+        "vehicles.wing.autopilot.tau_turn_s",
+    ),
+    ("nan", ["--set", "vehicles.leader.initial.north_m=nan"], "vehicles.leader.initial.north_m"),
+    (
+        "inf",
+        ["--set", "formation.wing.controller.settings.k1=inf"],
+        "formation.wing.controller.settings.k1",
+    ),
+    (
+        "gain zero",
+        ["--set", "formation.wing.controller.settings.k2=0"],
+        "formation.wing.controller.settings.k2",
+    ),
+    ("wrong type", ["--set", 'scenario.duration_s="long"'], "scenario.duration_s"),
+    (
+        "unknown controller",
+        ["--set", "formation.wing.controller.type=C9"],
+        "formation.wing.controller.type",
+    ),
+    ("unknown leader", ["--set", "formation.wing.leader=ghost"], "formation.wing.leader"),
+    (
+        "cycle",
+        [
+            "--set",
+            "vehicles.leader.schedule=[]",
+            "--set",
+            'formation.1={leader = "wing", follower = "leader", controller = {type = "C1"}, '
+            "setpoint = {range_m = 50.0, bearing_rad = 3.14}}",
+        ],
+        "formation",
+    ),
+    ("bad override syntax", ["--set", "no_equals_sign"], "--set"),
+    ("bad kind", ["--set", "vehicles.wing.kind=helicopter"], "vehicles.wing.kind"),
+    (
+        "speed outside limits",
+        ["--set", "vehicles.wing.initial.speed_mps=50"],
+        "vehicles.wing.initial.speed_mps",
+    ),
+]
+
+
+@pytest.mark.parametrize(("what", "args", "field"), BAD, ids=[b[0] for b in BAD])
+def test_bad_input_exit_2_one_line_no_output(tmp_path, capsys, what, args, field):
+    out = tmp_path / "run"
+    code = main(["simulate", str(CFG), "--out", str(out), "--quiet", *args])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("uavform: error: ") and field in err and "allowed" in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "cfg.toml"
+    p.write_text(text)
+    return p
+
+
+def test_missing_key(tmp_path, capsys):
+    text = BASE.replace(
+        "initial = { north_m = 100.0, east_m = 200.0, alt_m = 1000.0, "
+        "heading_rad = 3.141592653589793, speed_mps = 20.0 }\n",
+        "",
+    )
+    assert text != BASE
+    code = main(["simulate", str(_write(tmp_path, text)), "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == 2
+    assert "vehicles.wing.initial" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_follower_with_two_leaders(tmp_path, capsys):
+    third = (
+        BASE.replace('id = "wing"', 'id = "wing"', 1)
+        + """
+[[vehicles]]
+id = "other"
+kind = "fixed_wing"
+initial = { north_m = 300.0, east_m = 0.0, alt_m = 1000.0, heading_rad = 0.0, speed_mps = 20.0 }
+
+[[formation]]
+leader = "other"
+follower = "wing"
+setpoint = { range_m = 100.0, bearing_rad = 3.14 }
+controller = { type = "C1" }
+"""
+    )
+    code = main(["simulate", str(_write(tmp_path, third)), "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "wing" in err and "one leader" in err
+
+
+def test_invalid_toml_and_missing_file(tmp_path, capsys):
+    assert main(["simulate", str(_write(tmp_path, "[scenario\n")), "--quiet"]) == 2
+    assert "valid TOML" in capsys.readouterr().err
+    assert main(["simulate", str(tmp_path / "nope.toml"), "--quiet"]) == 2
+    assert "CONFIG" in capsys.readouterr().err
+
+
+def test_real_process_exit_code(tmp_path):
+    out = tmp_path / "o"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "uavform.app.cli",
+            "simulate",
+            str(CFG),
+            "--out",
+            str(out),
+            "--set",
+            "formation.wing.setpoint.range_m=-1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "formation.wing.setpoint.range_m: got -1" in proc.stderr
+    assert not out.exists()
