@@ -106,7 +106,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     mod = importlib.import_module("uavform.app.thesis_tables")
-    return int(mod.main(out=args.out) or 0)
+    return int(mod.main(["--out", args.out] if args.out else []) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:

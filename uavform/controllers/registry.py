@@ -43,6 +43,30 @@ _REGISTRY: dict[str, tuple[str, str, str, str]] = {
         "DualModeSettings",
         "dual-mode MPC (§5.3) with SBC or robust terminal controller",
     ),
+    "KANAYAMA": (
+        "uavform.controllers.tracking",
+        "KanayamaController",
+        "KanayamaSettings",
+        "Kanayama tracking controller (6.21)",
+    ),
+    "SAMSON": (
+        "uavform.controllers.tracking",
+        "SamsonController",
+        "SamsonSettings",
+        "Samson tracking controller (6.22)",
+    ),
+    "AICARDI": (
+        "uavform.controllers.tracking",
+        "AicardiController",
+        "AicardiSettings",
+        "Aicardi point stabilization in polar coordinates (6.23)",
+    ),
+    "FSC_MPC": (
+        "uavform.controllers.fsc_mpc",
+        "FscMpcController",
+        "FscMpcSettings",
+        "first-state contractive MPC (6.15); tracking, stabilization, formations (7.1)",
+    ),
 }
 
 
