@@ -22,10 +22,19 @@ from uavform.app import config
 from uavform.app.runner import run
 
 SCENARIOS = {"C1": "ch4_c1_circle", "C2": "ch4_c2_turns", "C3": "ch4_c3_turns"}
+#: variants: name -> (controller, extra overrides)
+VARIANTS = {
+    "C1": ("C1", []),
+    "C2": ("C2", []),
+    "C3": ("C3", []),
+    # C3 with the arctan boundary layer widened (docs/hold_mapping.md)
+    "C3w": ("C3", ["formation.wing.controller.settings.switching_width=2.5"]),
+}
 
 
-def settles(controller: str, extra: list[str]) -> tuple[bool, float | None]:
-    sc = config.load(config.resolve(SCENARIOS[controller]), extra)
+def settles(variant: str, extra: list[str]) -> tuple[bool, float | None]:
+    controller, base = VARIANTS[variant]
+    sc = config.load(config.resolve(SCENARIOS[controller]), [*base, *extra])
     s = run(sc).followers["wing"]
     ok = s.settle_time_s is not None and s.settle_time_s < sc.duration_s - 20.0
     return ok, s.settle_time_s
@@ -47,7 +56,7 @@ def bisect(pred, lo: float, hi: float, iters: int = 6) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="runs/margins")
-    ap.add_argument("--controllers", default="C1,C2,C3")
+    ap.add_argument("--controllers", default="C1,C2,C3,C3w")
     args = ap.parse_args()
     out: dict[str, dict[str, object]] = {}
     for c in args.controllers.split(","):

@@ -1,0 +1,178 @@
+"""ArduPlane GUIDED (custom mode 15) adapter, with a turn-rate hold built on the heading
+controller.
+
+Speed and altitude: ``MAV_CMD_GUIDED_CHANGE_SPEED`` (p1 = 0 airspeed, p2 = V_c, p3 = 0) and
+``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (COMMAND_INT, frame GLOBAL_RELATIVE_ALT, z = h_c, p3 = 0 —
+a non-zero p3 makes the firmware crawl), sent when they change, after GUIDED is confirmed
+(entering GUIDED resets them) and refreshed every ``refresh_s``.
+
+Turn rate — ArduPlane has no turn-rate input.  Its GUIDED heading controller computes a bank
+demand φ_d = PID(ψ_target − ψ) and clips it to φ_max = atan(p3 / g), where p3 is the
+lateral-acceleration limit of ``MAV_CMD_GUIDED_CHANGE_HEADING``.  The adapter streams, at
+``stream_hz``,
+
+    ψ_target = ψ + sgn(ω_c)·lead,      p3 = max(V_tas·|ω_c| / k, 0.05 m/s²)
+
+with ``lead`` (1 rad) large enough that the PID output always saturates (GUIDED_P 5000 cd/rad
+gives 50° of demand at 1 rad, more than the 45° roll limit), so the bank the plane flies is
+exactly the clip: tan φ = V·|ω_c| / (k g), the coordinated-turn bank for ω_c.  A steady
+coordinated turn then gives ψ̇ = k g tan φ / V = ω_c; ``turn_gain`` k is the airframe gain
+(≈ 0.75 measured on ArduPlane SITL, 1 for an ideal coordinated turn) and V_tas = EAS ×
+``eas2tas``.  The response from ω_c to ψ̇ is the roll loop's: a dead time plus a lightly
+damped second-order mode, which a first-order hold ω̇ = (ω_c − ω)/τ_ω (4.3) approximates
+(tests/bridges/test_mavlink_plane.py identifies dead time, τ and gain against the SITL).
+ω_c = 0 sends ψ_target = ψ with the 0.05 m/s² floor: wings level, heading free (a turn-rate
+hold, not a heading hold).  The alternative — SET_ATTITUDE_TARGET roll streaming — was not
+chosen because ArduPlane then also takes pitch and throttle from the message, bypassing
+TECS (our speed and altitude holds).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+from bridges.mavlink import units
+from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
+from uavform.errors import InvalidValueError
+from uavform.types import HoldCommand, Saturation, wrap_pi
+
+GRAVITY_MPS2 = 9.80665
+MAV_CMD_GUIDED_CHANGE_SPEED = 43000
+MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
+MAV_CMD_GUIDED_CHANGE_HEADING = 43002
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+HEADING_TYPE_HEADING = 1
+SPEED_TYPE_AIRSPEED = 0
+MIN_LATERAL_ACCEL_MPS2 = 0.05  # the firmware's floor for p3
+
+
+class PlaneMode:
+    MANUAL = 0
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    TAKEOFF = 13
+    GUIDED = 15
+
+
+@dataclass(frozen=True, slots=True)
+class PlaneTurnHold:
+    """Settings of the turn-rate hold built on GUIDED_CHANGE_HEADING (module docstring)."""
+
+    lead_rad: float = 1.0
+    turn_gain: float = 1.0  # k: steady ψ̇ = k g tan φ / V
+    eas2tas: float = 1.0
+    min_alt_m: float = 10.0  # altitude targets are kept >= this (0 and -1 are refused)
+    refresh_s: float = 1.0  # re-send speed/altitude targets this often
+
+    def __post_init__(self) -> None:
+        if not 0.2 <= self.lead_rad <= 2.5:
+            raise InvalidValueError("lead_rad", self.lead_rad, "within [0.2, 2.5] rad")
+        if not 0.1 <= self.turn_gain <= 2.0:
+            raise InvalidValueError("turn_gain", self.turn_gain, "within [0.1, 2.0]")
+        if not 0.5 <= self.eas2tas <= 3.0:
+            raise InvalidValueError("eas2tas", self.eas2tas, "within [0.5, 3.0]")
+
+    def heading_target(self, heading_rad: float, speed_eas_mps: float, turn_rate_rad_s: float):
+        """(ψ_target in [0, 360) deg, lateral-acceleration limit p3 m/s²) for ω_c."""
+        sgn = 0.0 if abs(turn_rate_rad_s) < 1e-6 else math.copysign(1.0, turn_rate_rad_s)
+        target = wrap_pi(heading_rad + sgn * self.lead_rad)
+        v_tas = max(speed_eas_mps, 1.0) * self.eas2tas
+        accel = max(v_tas * abs(turn_rate_rad_s) / self.turn_gain, MIN_LATERAL_ACCEL_MPS2)
+        return units.heading_rad_to_deg_0_360(target), accel
+
+    def bank_angle_rad(self, speed_eas_mps: float, turn_rate_rad_s: float) -> float:
+        """The bank the heading controller is clipped to: φ = atan(V ω / (k g))."""
+        v_tas = max(speed_eas_mps, 1.0) * self.eas2tas
+        return math.atan(v_tas * turn_rate_rad_s / (self.turn_gain * GRAVITY_MPS2))
+
+
+class ArduPlaneAutopilot(MavlinkAutopilot):
+    """ArduPlane in GUIDED: speed, turn-rate and altitude holds (4.3)."""
+
+    hold_mode = PlaneMode.GUIDED
+    takeoff_mode = PlaneMode.TAKEOFF
+    firmware_name = "ArduPlane"
+
+    def __init__(self, config: AdapterConfig, turn: PlaneTurnHold | None = None) -> None:
+        super().__init__(config)
+        self.turn = turn or PlaneTurnHold()
+        self._sent_speed: float | None = None
+        self._sent_alt: float | None = None
+        self._sent_at = 0.0
+        self.last_heading_cmd: tuple[float, float] | None = None
+
+    def needs_airspeed(self) -> bool:
+        return True
+
+    def clamp(self, cmd: HoldCommand) -> tuple[HoldCommand, Saturation]:
+        c, sat = self.config.limits.clamp(cmd)
+        if c.alt_m < self.turn.min_alt_m:
+            c = HoldCommand(c.speed_mps, c.turn_rate_rad_s, self.turn.min_alt_m)
+        return c, sat
+
+    # -- commands ----------------------------------------------------------------------
+    def change_speed(self, speed_mps: float, wait: bool = True):
+        return self.command_int(
+            MAV_CMD_GUIDED_CHANGE_SPEED,
+            MAV_FRAME_GLOBAL,
+            SPEED_TYPE_AIRSPEED,
+            speed_mps,
+            0.0,
+            wait=wait,
+        )
+
+    def change_altitude(self, alt_m: float, wait: bool = True):
+        return self.command_int(
+            MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+            MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            0.0,
+            0.0,
+            0.0,
+            z=alt_m,
+            wait=wait,
+        )
+
+    def change_heading(self, heading_deg: float, accel_mps2: float, wait: bool = True):
+        return self.command_int(
+            MAV_CMD_GUIDED_CHANGE_HEADING,
+            MAV_FRAME_GLOBAL,
+            HEADING_TYPE_HEADING,
+            heading_deg,
+            accel_mps2,
+            wait=wait,
+        )
+
+    def _emit(self, cmd: HoldCommand, full: bool) -> None:
+        now = time.monotonic()
+        refresh = full or now - self._sent_at >= self.turn.refresh_s
+        if refresh or self._sent_speed is None or abs(cmd.speed_mps - self._sent_speed) > 1e-3:
+            self.change_speed(cmd.speed_mps, wait=False)
+            self._sent_speed = cmd.speed_mps
+        if refresh or self._sent_alt is None or abs(cmd.alt_m - self._sent_alt) > 1e-3:
+            self.change_altitude(cmd.alt_m, wait=False)
+            self._sent_alt = cmd.alt_m
+        if refresh:
+            self._sent_at = now
+        self._emit_heading(cmd)
+
+    def _emit_heading(self, cmd: HoldCommand) -> None:
+        state = self._state
+        if state is None:
+            return
+        hdg_deg, accel = self.turn.heading_target(
+            state.heading_rad, state.speed_mps, cmd.turn_rate_rad_s
+        )
+        self.last_heading_cmd = (hdg_deg, accel)
+        self.change_heading(hdg_deg, accel, wait=False)
+
+    def _stream(self, cmd: HoldCommand, now_s: float) -> None:
+        self._emit(cmd, full=False)
+
+    def _takeoff(self, alt_m: float, timeout_s: float) -> None:
+        """TAKEOFF mode (13) climbs to the vehicle's TKOFF_ALT: pass that as ``alt_m``."""
+        self.set_mode(PlaneMode.TAKEOFF, timeout_s)
+        self._wait_alt(0.9 * alt_m, timeout_s)

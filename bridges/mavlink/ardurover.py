@@ -1,0 +1,126 @@
+"""ArduRover (GUIDED 15) and ArduCopter (GUIDED 4) adapters: velocity + yaw-rate setpoints.
+
+``SET_POSITION_TARGET_LOCAL_NED`` with type_mask 1479 (ignore position, acceleration, yaw;
+use velocity and yaw rate), resent at ``stream_hz`` (the firmware stops after 3 s without
+one).  The frame is MAV_FRAME_BODY_NED (8): vx = V_c along the body x axis, vy = 0 — Rover
+takes the speed from |v| with the sign of vx (reversing works) and the yaw rate as the turn
+rate; Copter rotates body velocity by its yaw, so V_c points along the heading and ω_c turns
+it (a unicycle).  Copter's altitude hold is a P loop on vz: vz = −clip((h_c − h)/τ_h,
+−sink, climb).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
+from uavform.errors import InvalidValueError
+from uavform.types import HoldCommand
+
+TYPE_MASK_VEL_YAWRATE = 1479  # 0b0000_0101_1100_0111
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_NED = 8
+MAV_CMD_NAV_TAKEOFF = 22
+
+
+class RoverMode:
+    MANUAL = 0
+    HOLD = 4
+    AUTO = 10
+    RTL = 11
+    GUIDED = 15
+
+
+class CopterMode:
+    STABILIZE = 0
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+
+
+@dataclass(frozen=True, slots=True)
+class VelocitySetpoint:
+    """How hold commands become velocity setpoints."""
+
+    frame: int = MAV_FRAME_BODY_NED  # or MAV_FRAME_LOCAL_NED: v along the measured heading
+    alt_time_constant_s: float = 2.0  # multicopter altitude P loop (ignored for rovers)
+
+    def __post_init__(self) -> None:
+        if self.frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
+            raise InvalidValueError("frame", self.frame, "1 (LOCAL_NED) or 8 (BODY_NED)")
+        if not self.alt_time_constant_s > 0.0:
+            raise InvalidValueError("alt_time_constant_s", self.alt_time_constant_s, "> 0")
+
+
+class VelocityYawRateAutopilot(MavlinkAutopilot):
+    """Shared by Rover, Copter and PX4 rover/multicopter."""
+
+    controls_altitude = False
+
+    def __init__(self, config: AdapterConfig, setpoint: VelocitySetpoint | None = None) -> None:
+        super().__init__(config)
+        self.setpoint = setpoint or VelocitySetpoint()
+        self.last_setpoint: tuple[float, float, float, float] | None = None
+
+    def velocity_ned(self, cmd: HoldCommand) -> tuple[float, float, float]:
+        """(vx, vy, vz) in the setpoint frame for ``cmd`` (z down)."""
+        import math
+
+        state = self._state
+        vz = 0.0
+        if self.controls_altitude and state is not None:
+            lim = self.config.limits
+            climb = (cmd.alt_m - state.alt_m) / self.setpoint.alt_time_constant_s
+            vz = -min(max(climb, -lim.max_sink_rate_mps), lim.max_climb_rate_mps)
+        if self.setpoint.frame == MAV_FRAME_BODY_NED:
+            return cmd.speed_mps, 0.0, vz
+        psi = state.heading_rad if state is not None else 0.0
+        return cmd.speed_mps * math.cos(psi), cmd.speed_mps * math.sin(psi), vz
+
+    def _emit(self, cmd: HoldCommand, full: bool) -> None:
+        vx, vy, vz = self.velocity_ned(cmd)
+        t_ms = int(time.monotonic() * 1000.0) & 0xFFFFFFFF
+        self.last_setpoint = (vx, vy, vz, cmd.turn_rate_rad_s)
+        self.link.send(
+            self.link.mav.set_position_target_local_ned_encode(
+                t_ms,
+                self.link._tsys(),
+                self.link.target_component,
+                self.setpoint.frame,
+                TYPE_MASK_VEL_YAWRATE,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                cmd.turn_rate_rad_s,
+            )
+        )
+
+
+class ArduRoverAutopilot(VelocityYawRateAutopilot):
+    hold_mode = RoverMode.GUIDED
+    firmware_name = "ArduRover"
+
+    def _takeoff(self, alt_m: float, timeout_s: float) -> None:
+        return None  # a ground vehicle: armed is enough
+
+
+class ArduCopterAutopilot(VelocityYawRateAutopilot):
+    hold_mode = CopterMode.GUIDED
+    firmware_name = "ArduCopter"
+    controls_altitude = True
+
+    def _arm_and_takeoff(self, takeoff_alt_m: float, timeout_s: float) -> None:
+        """Copter takes off from GUIDED: mode, arm, MAV_CMD_NAV_TAKEOFF, wait altitude."""
+        self.set_mode(CopterMode.GUIDED, timeout_s)
+        self.arm(timeout_s)
+        self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_alt_m)
+        self._wait_alt(0.9 * takeoff_alt_m, timeout_s)

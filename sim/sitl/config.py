@@ -1,0 +1,240 @@
+"""Settings of a SITL vehicle: where it is, which firmware it emulates, how it responds."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+from sim.vehicle import InitialState
+from uavform.errors import InvalidValueError
+from uavform.models import HoldingParams
+from uavform.types import VehicleLimits, require_finite
+
+
+@dataclass(frozen=True, slots=True)
+class GeoPoint:
+    """A WGS-84 position: latitude/longitude in degrees, ``alt_m`` above mean sea level."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not -90.0 <= self.lat_deg <= 90.0:
+            raise InvalidValueError("lat_deg", self.lat_deg, "within [-90, 90] degrees")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise InvalidValueError("lon_deg", self.lon_deg, "within [-180, 180] degrees")
+
+
+class Firmware(Enum):
+    """Which autopilot's MAVLink semantics a SITL vehicle emulates."""
+
+    ARDUPLANE = "arduplane"
+    ARDUROVER = "ardurover"
+
+
+class PlaneMode(IntEnum):
+    """ArduPlane custom modes (HEARTBEAT.custom_mode) emulated here."""
+
+    MANUAL = 0
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    TAKEOFF = 13
+    GUIDED = 15
+    INITIALISING = 16
+
+
+class RoverMode(IntEnum):
+    """ArduRover custom modes emulated here."""
+
+    MANUAL = 0
+    HOLD = 4
+    AUTO = 10
+    RTL = 11
+    GUIDED = 15
+    INITIALISING = 16
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """ArduPlane-like response, defaults = the values measured on ArduPlane SITL
+    (docs: ARCHITECTURE.md, "What a real ArduPlane does").
+
+    Roll: demand → ``dead_time_s`` → 2nd-order mode (damped frequency ``roll_freq_hz``,
+    damping ``roll_damping``: overshoot exp(-πζ/√(1-ζ²)) ≈ 18 % at 0.48); turn rate
+    ω = ``turn_gain`` · g·tan φ / V.  Airspeed: the demand (EAS) is rate-limited at
+    +``speed_rate_up_mps2`` / −``speed_rate_down_mps2`` (TECS), followed by a short lag;
+    true airspeed = ``eas2tas`` · EAS.
+    """
+
+    dead_time_s: float = 0.23
+    roll_freq_hz: float = 0.8
+    roll_damping: float = 0.48
+    turn_gain: float = 0.75
+    speed_rate_up_mps2: float = 1.2
+    speed_rate_down_mps2: float = 0.8
+    speed_lag_s: float = 0.5
+    eas2tas: float = 1.07
+    roll_limit_rad: float = math.radians(45.0)  # LIM_ROLL_CD 4500
+    heading_p: float = math.radians(50.0)  # GUIDED_P 5000 cd of bank per rad of error
+    loiter_radius_m: float = 60.0  # WP_LOITER_RAD
+    takeoff_alt_m: float = 50.0  # TKOFF_ALT, relative to home
+    takeoff_dist_m: float = 200.0  # TKOFF_DIST: loiter point ahead of the launch point
+    rtl_alt_m: float = 100.0  # ALT_HOLD_RTL
+    launch_accel_mps2: float = 3.0
+    cruise_airspeed_mps: float | None = None  # AIRSPEED_CRUISE; None: middle of the limits
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        for name in (
+            "roll_freq_hz",
+            "speed_rate_up_mps2",
+            "speed_rate_down_mps2",
+            "eas2tas",
+            "roll_limit_rad",
+            "heading_p",
+            "loiter_radius_m",
+            "takeoff_alt_m",
+            "rtl_alt_m",
+            "launch_accel_mps2",
+            "turn_gain",
+        ):
+            if not getattr(self, name) > 0.0:
+                raise InvalidValueError(name, getattr(self, name), "> 0")
+        for name in ("dead_time_s", "speed_lag_s", "takeoff_dist_m"):
+            if getattr(self, name) < 0.0:
+                raise InvalidValueError(name, getattr(self, name), ">= 0")
+        if not 0.0 < self.roll_damping < 1.0:
+            raise InvalidValueError("roll_damping", self.roll_damping, "within (0, 1)")
+        if not self.roll_limit_rad < math.radians(80.0):
+            raise InvalidValueError("roll_limit_rad", self.roll_limit_rad, "< 80° (1.396 rad)")
+
+    @staticmethod
+    def ideal() -> PlantParams:
+        """No dead time, unit turn gain, EAS = TAS, no TECS rate limit (the holding model)."""
+        return PlantParams(
+            dead_time_s=0.0,
+            turn_gain=1.0,
+            speed_rate_up_mps2=1e6,
+            speed_rate_down_mps2=1e6,
+            speed_lag_s=0.0,
+            eas2tas=1.0,
+        )
+
+
+MODELS = ("holding", "unicycle")
+
+
+@dataclass(frozen=True, slots=True)
+class SitlConfig:
+    """One SITL vehicle (see sim/sitl/API.md)."""
+
+    model: str
+    firmware: Firmware
+    home: GeoPoint
+    port: int
+    sysid: int = 1
+    compid: int = 1
+    initial: InitialState | None = None
+    limits: VehicleLimits | None = None
+    params: HoldingParams | None = None
+    realistic: bool = True
+    speedup: float = 1.0
+    signing_key: bytes | None = None
+    tlog_path: str | None = None
+    start_airborne_guided: bool = False
+    plant: PlantParams | None = None
+    prearm_s: float = 5.0
+    stream_hz: float = 4.0
+    telemetry_cap_hz: float = 25.0
+    guided_timeout_s: float = 3.0
+    physics_dt_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise InvalidValueError("model", self.model, " | ".join(MODELS))
+        if not isinstance(self.firmware, Firmware):
+            raise InvalidValueError(
+                "firmware", self.firmware, " | ".join(f.value for f in Firmware)
+            )
+        if not (isinstance(self.port, int) and 0 <= self.port <= 65535):
+            raise InvalidValueError("port", self.port, "an integer in [0, 65535] (0 = any free)")
+        for name in ("sysid", "compid"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 1 <= v <= 255):
+                raise InvalidValueError(name, v, "an integer in [1, 255]")
+        for name in ("speedup", "stream_hz", "telemetry_cap_hz", "guided_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
+                raise InvalidValueError(name, v, "a finite number > 0")
+        if not (math.isfinite(self.prearm_s) and self.prearm_s >= 0.0):
+            raise InvalidValueError("prearm_s", self.prearm_s, "a finite number >= 0")
+        if not (math.isfinite(self.physics_dt_s) and 0.001 <= self.physics_dt_s <= 0.1):
+            raise InvalidValueError("physics_dt_s", self.physics_dt_s, "within [0.001, 0.1] s")
+        if self.stream_hz > self.telemetry_cap_hz:
+            raise InvalidValueError(
+                "stream_hz", self.stream_hz, f"<= telemetry_cap_hz ({self.telemetry_cap_hz})"
+            )
+        if self.signing_key is not None and (
+            not isinstance(self.signing_key, bytes) or len(self.signing_key) != 32
+        ):
+            raise InvalidValueError("signing_key", "<redacted>", "exactly 32 bytes, or None")
+        lim = self.effective_limits
+        if self.firmware is Firmware.ARDUPLANE and self.model == "unicycle":
+            raise InvalidValueError(
+                "model", self.model, "holding (ArduPlane flies a holding model)"
+            )
+        if self.initial is not None and self.start_airborne_guided:
+            v = self.initial.speed_mps
+            if self.firmware is Firmware.ARDUPLANE and not (
+                lim.min_speed_mps <= v <= lim.max_speed_mps
+            ):
+                raise InvalidValueError(
+                    "initial.speed_mps",
+                    v,
+                    f"within the airspeed limits [{lim.min_speed_mps}, {lim.max_speed_mps}]",
+                )
+
+    @property
+    def effective_limits(self) -> VehicleLimits:
+        if self.limits is not None:
+            return self.limits
+        if self.firmware is Firmware.ARDUROVER:
+            return VehicleLimits(
+                min_speed_mps=-2.0 if self.model == "unicycle" else 0.0,
+                max_speed_mps=2.0,
+                max_turn_rate_rad_s=math.radians(90.0),
+            )
+        return VehicleLimits()
+
+    @property
+    def effective_plant(self) -> PlantParams:
+        if self.plant is not None:
+            return self.plant if self.realistic else _idealise(self.plant)
+        return PlantParams() if self.realistic else PlantParams.ideal()
+
+    @property
+    def effective_params(self) -> HoldingParams:
+        if self.params is not None:
+            return self.params
+        if self.model == "unicycle":
+            return HoldingParams(0.0, 0.0, 0.0, 0.0)
+        return HoldingParams()
+
+
+def _idealise(p: PlantParams) -> PlantParams:
+    ideal = PlantParams.ideal()
+    from dataclasses import replace
+
+    return replace(
+        p,
+        dead_time_s=ideal.dead_time_s,
+        turn_gain=ideal.turn_gain,
+        speed_rate_up_mps2=ideal.speed_rate_up_mps2,
+        speed_rate_down_mps2=ideal.speed_rate_down_mps2,
+        speed_lag_s=ideal.speed_lag_s,
+        eas2tas=ideal.eas2tas,
+    )

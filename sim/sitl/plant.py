@@ -1,0 +1,252 @@
+"""Airframe response of a SITL plane to its autopilot's demands, as pure step functions.
+
+The firmware emulation (:mod:`sim.sitl.firmware`) turns MAVLink targets into a bank-angle
+demand φ_d, an equivalent-airspeed demand and an altitude demand, exactly where ArduPlane
+forms ``nav_roll_cd``, the TECS airspeed demand and the target altitude.  This module is
+what happens after that, in two flavours:
+
+* **realistic** (ArduPlane-like, :class:`~sim.sitl.config.PlantParams` defaults measured on
+  ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode
+  φ̈ = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
+  demand is rate-limited (+1.2 / −0.8 m/s², TECS), then followed with a short lag, and
+  V_tas = EAS2TAS · EAS.
+* **ideal** (``realistic=False``): the holding-mode model (4.3): ω̇ = (g·tan φ_d / V − ω)/τ_ω,
+  V̇ = (V_c − V)/τ_v, with the bank angle reported as atan(V·ω/g).
+
+Both use the altitude channel of (4.3) (second order, τ_ha, τ_hb) behind a climb/sink-rate
+governor on the altitude reference, and the kinematics (4.2).  Everything is exact over a
+step except the position integral (midpoint in heading).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from sim.sitl.config import PlantParams
+from uavform.errors import InvalidValueError
+from uavform.models import HoldingParams
+from uavform.types import VehicleLimits, VehicleState, require_finite, wrap_pi
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class PlaneState:
+    """Airframe state.  ``eas_mps`` is equivalent airspeed; ground speed = eas2tas·EAS (no
+    wind).  ``eas_demand_mps`` is the rate-limited (TECS) demand; ``roll_delay`` holds the
+    bank demands still inside the dead time, oldest first."""
+
+    north_m: float
+    east_m: float
+    alt_m: float
+    heading_rad: float
+    eas_mps: float
+    eas_demand_mps: float
+    roll_rad: float
+    roll_rate_rad_s: float
+    turn_rate_rad_s: float
+    climb_rate_mps: float
+    alt_ref_m: float
+    roll_delay: tuple[float, ...] = ()
+    speed_rate_mps2: float = 0.0
+    turn_accel_rad_s2: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+
+
+@dataclass(frozen=True, slots=True)
+class PlaneDemand:
+    """What the autopilot's navigation layer asks of the airframe for one step."""
+
+    roll_rad: float
+    eas_mps: float
+    alt_m: float
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of ẋ = A x + B u over dt."""
+    n = a.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = a
+    m[:n, n] = b
+    e = scipy.linalg.expm(m * dt)
+    return e[:n, :n], e[:n, n]
+
+
+class PlaneAirframe:
+    """Pure step of the plane's response; holds only settings (see module doc)."""
+
+    __slots__ = (
+        "_alt",
+        "_delay_n",
+        "_eas2tas",
+        "_roll_g",
+        "_roll_phi",
+        "_speed_q",
+        "_turn_q",
+        "dt_s",
+        "limits",
+        "params",
+        "plant",
+        "realistic",
+    )
+
+    def __init__(
+        self,
+        plant: PlantParams,
+        params: HoldingParams,
+        limits: VehicleLimits,
+        dt_s: float,
+        realistic: bool,
+    ) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InvalidValueError("dt_s", dt_s, "a finite number > 0")
+        self.plant = plant
+        self.params = params
+        self.limits = limits
+        self.dt_s = dt_s
+        self.realistic = realistic
+        self._eas2tas = plant.eas2tas if realistic else 1.0
+        self._delay_n = round(plant.dead_time_s / dt_s) if realistic else 0
+        zeta = plant.roll_damping
+        wn = 2.0 * math.pi * plant.roll_freq_hz / math.sqrt(1.0 - zeta * zeta)
+        a = np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]])
+        phi, gam = _zoh(a, np.array([0.0, wn * wn]), dt_s)
+        self._roll_phi = tuple(map(tuple, phi.tolist()))
+        self._roll_g = tuple(gam.tolist())
+        lag = plant.speed_lag_s if realistic else params.tau_speed_s
+        self._speed_q = math.exp(-dt_s / lag) if lag > 0.0 else 0.0
+        self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
+        if params.tau_alt_b_s > 0.0:
+            ta, tb = params.tau_alt_a_s, params.tau_alt_b_s
+            m = np.array(
+                [[0, 1, 0, 0], [-1 / tb, -1 / ta, 1 / tb, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float
+            )
+            self._alt = tuple(map(tuple, scipy.linalg.expm(m * dt_s)[:2].tolist()))
+        else:
+            self._alt = None
+
+    @property
+    def eas2tas(self) -> float:
+        return self._eas2tas
+
+    @property
+    def delay_steps(self) -> int:
+        return self._delay_n
+
+    def initial(
+        self, north_m: float, east_m: float, alt_m: float, heading_rad: float, eas_mps: float
+    ) -> PlaneState:
+        """Trimmed, wings-level flight at ``eas_mps``."""
+        return PlaneState(
+            north_m,
+            east_m,
+            alt_m,
+            wrap_pi(heading_rad),
+            eas_mps,
+            eas_mps,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            alt_m,
+            (0.0,) * self._delay_n,
+        )
+
+    def step(self, s: PlaneState, d: PlaneDemand) -> PlaneState:
+        """Advance ``s`` by ``dt_s`` under demand ``d``."""
+        dt = self.dt_s
+        p = self.plant
+        lim = self.limits
+        roll_cmd = min(max(d.roll_rad, -p.roll_limit_rad), p.roll_limit_rad)
+        # airspeed: TECS rate limit on the demand, then a lag
+        target = min(max(d.eas_mps, lim.min_speed_mps), lim.max_speed_mps)
+        dem = s.eas_demand_mps
+        if self.realistic:
+            dem += min(max(target - dem, -p.speed_rate_down_mps2 * dt), p.speed_rate_up_mps2 * dt)
+        else:
+            dem = target
+        q = self._speed_q
+        eas = dem + (s.eas_mps - dem) * q
+        v_tas = max(self._eas2tas * eas, 1.0)
+        # roll / turn
+        if self.realistic:
+            if self._delay_n:
+                applied = s.roll_delay[0]
+                delay = (*s.roll_delay[1:], roll_cmd)
+            else:
+                applied, delay = roll_cmd, ()
+            (p00, p01), (p10, p11) = self._roll_phi
+            g0, g1 = self._roll_g
+            roll = p00 * s.roll_rad + p01 * s.roll_rate_rad_s + g0 * applied
+            roll_rate = p10 * s.roll_rad + p11 * s.roll_rate_rad_s + g1 * applied
+            w = p.turn_gain * GRAVITY_MPS2 * math.tan(roll) / v_tas
+        else:
+            delay = ()
+            w_cmd = GRAVITY_MPS2 * math.tan(roll_cmd) / v_tas
+            w = w_cmd + (s.turn_rate_rad_s - w_cmd) * self._turn_q
+            roll = math.atan(v_tas * w / GRAVITY_MPS2)
+            roll_rate = (roll - s.roll_rad) / dt
+        w_mid = 0.5 * (w + s.turn_rate_rad_s)
+        v_mid = 0.5 * (v_tas + max(self._eas2tas * s.eas_mps, 0.0))
+        psi_mid = s.heading_rad + 0.5 * w_mid * dt
+        north = s.north_m + v_mid * math.cos(psi_mid) * dt
+        east = s.east_m + v_mid * math.sin(psi_mid) * dt
+        heading = wrap_pi(s.heading_rad + w_mid * dt)
+        # altitude: climb/sink-rate governor on the reference, then (4.3)
+        want = (d.alt_m - s.alt_ref_m) / dt
+        rate = min(max(want, -lim.max_sink_rate_mps), lim.max_climb_rate_mps)
+        if self._alt is not None:
+            (a00, a01, a02, a03), (a10, a11, a12, a13) = self._alt
+            h = a00 * s.alt_m + a01 * s.climb_rate_mps + a02 * s.alt_ref_m + a03 * rate
+            hd = a10 * s.alt_m + a11 * s.climb_rate_mps + a12 * s.alt_ref_m + a13 * rate
+        else:
+            h = s.alt_ref_m + rate * dt
+            hd = rate
+        return PlaneState(
+            north,
+            east,
+            h,
+            heading,
+            eas,
+            dem,
+            roll,
+            roll_rate,
+            w,
+            hd,
+            s.alt_ref_m + rate * dt,
+            delay,
+            (eas - s.eas_mps) * self._eas2tas / dt,
+            (w - s.turn_rate_rad_s) / dt,
+        )
+
+    def ground_speed_mps(self, s: PlaneState) -> float:
+        return self._eas2tas * s.eas_mps
+
+    def vehicle_state(self, s: PlaneState, t_s: float) -> VehicleState:
+        """The state in the project's terms (speed = ground speed along the path)."""
+        return VehicleState(
+            t_s,
+            s.north_m,
+            s.east_m,
+            s.alt_m,
+            s.heading_rad,
+            self._eas2tas * s.eas_mps,
+            s.turn_rate_rad_s,
+            s.climb_rate_mps,
+            s.speed_rate_mps2,
+            s.turn_accel_rad_s2,
+        )
+
+
+def overshoot_for_damping(zeta: float) -> float:
+    """Peak overshoot of a 2nd-order step response: exp(-πζ/√(1-ζ²))."""
+    return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))

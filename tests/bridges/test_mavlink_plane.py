@@ -1,0 +1,198 @@
+"""ArduPlane GUIDED adapter against the realistic plane SITL (sim.sitl) over loopback UDP:
+bring-up from the ground, hold commands converging, the turn-rate hold's step response
+(dead time, τ, gain), rejection paths, link loss."""
+
+import math
+import threading
+import time
+
+import pytest
+
+from bridges.mavlink import (
+    AdapterConfig,
+    ArduPlaneAutopilot,
+    GeoHome,
+    LinkConfig,
+    PlaneTurnHold,
+    TelemetryConfig,
+    TimeBase,
+)
+from bridges.mavlink.arduplane import GRAVITY_MPS2, PlaneMode
+from uavform.autopilot import AutopilotMode, HoldingAutopilot
+from uavform.errors import CommandRejectedError, InvalidValueError
+from uavform.types import HoldCommand, VehicleLimits
+
+sitl = pytest.importorskip("sim.sitl")
+pytestmark = pytest.mark.mavlink
+
+HOME = GeoHome(-35.363262, 149.165237, 584.0)
+GEO = sitl.GeoPoint(HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m)
+LIMITS = VehicleLimits(min_speed_mps=15.0, max_speed_mps=30.0, max_turn_rate_rad_s=0.5)
+TURN = PlaneTurnHold(turn_gain=0.75, eas2tas=1.07)  # the SITL's PlantParams
+
+
+def plane_sitl(airborne: bool, speedup: float, **kw):
+    from sim.vehicle import InitialState
+
+    init = InitialState(0.0, 0.0, 100.0, 0.0, 20.0) if airborne else None
+    return sitl.SitlServer(
+        [
+            sitl.SitlConfig(
+                model="holding",
+                firmware=sitl.Firmware.ARDUPLANE,
+                home=GEO,
+                port=0,
+                limits=LIMITS,
+                initial=init,
+                start_airborne_guided=airborne,
+                speedup=speedup,
+                prearm_s=2.0,
+                **kw,
+            )
+        ]
+    )
+
+
+def adapter(port: int, **kw) -> ArduPlaneAutopilot:
+    cfg = AdapterConfig(
+        LinkConfig(f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=kw.pop("hb", 3.0)),
+        HOME,
+        limits=LIMITS,
+        telemetry=TelemetryConfig(time_base=TimeBase.VEHICLE),
+        **kw,
+    )
+    return ArduPlaneAutopilot(cfg, TURN)
+
+
+def test_turn_hold_geometry():
+    # p3 = V_tas ω / k; the bank it implies gives back ω = k g tan φ / V_tas
+    hdg, accel = TURN.heading_target(math.radians(350.0), 20.0, 0.2)
+    assert math.isclose(hdg, (350.0 + math.degrees(TURN.lead_rad)) % 360.0, abs_tol=1e-9)
+    assert math.isclose(accel, 20.0 * 1.07 * 0.2 / 0.75)
+    phi = TURN.bank_angle_rad(20.0, 0.2)
+    assert math.isclose(0.75 * GRAVITY_MPS2 * math.tan(phi) / (20.0 * 1.07), 0.2)
+    hdg, accel = TURN.heading_target(0.5, 20.0, -0.1)
+    assert math.isclose(hdg, math.degrees(0.5 - TURN.lead_rad) % 360.0, abs_tol=1e-9)
+    hdg, accel = TURN.heading_target(0.5, 20.0, 0.0)  # wings level, heading free
+    assert math.isclose(hdg, math.degrees(0.5)) and accel == 0.05
+    with pytest.raises(InvalidValueError, match="turn_gain"):
+        PlaneTurnHold(turn_gain=0.0)
+
+
+def test_bring_up_from_ground_and_hold():
+    with plane_sitl(airborne=False, speedup=10.0) as srv:
+        ap = adapter(srv.vehicles[0].port)
+        try:
+            assert isinstance(ap, HoldingAutopilot)
+            ap.connect(5.0)
+            assert ap.mode is AutopilotMode.INITIALIZING or ap.mode is AutopilotMode.DISARMED
+            assert ap.granted_rates_hz["ATTITUDE"] <= 25.0
+            ap.bring_up(HoldCommand(22.0, 0.0, 80.0), takeoff_alt_m=50.0, timeout_s=40.0)
+            assert ap.mode is AutopilotMode.HOLD
+            sat = ap.send(HoldCommand(25.0, 0.15, 90.0))
+            assert not sat.any
+            assert ap.send(HoldCommand(40.0, 0.15, 90.0)).speed  # clipped to 30
+            ap.send(HoldCommand(25.0, 0.15, 90.0))
+
+            def converged():
+                s = ap.latest_state()
+                return (
+                    s is not None
+                    and abs(s.speed_mps - 25.0) < 0.3
+                    and abs(s.turn_rate_rad_s - 0.15) < 0.01
+                    and abs(s.alt_m - 90.0) < 1.0
+                )
+
+            assert ap.link.wait_until(converged, 20.0), ap.latest_state()
+            truth = srv.vehicles[0].state()
+            s = ap.latest_state()
+            assert math.hypot(truth.north_m - s.north_m, truth.east_m - s.east_m) < 15.0
+        finally:
+            ap.close()
+
+
+def _record(ap):
+    log, lock = [], threading.Lock()
+
+    def on_state(s):
+        with lock:
+            log.append((s.t_s, s.turn_rate_rad_s))
+
+    ap.add_state_listener(on_state)
+    return log, lock
+
+
+def test_turn_rate_step_response_is_first_order_like():
+    """ω_c: 0 → 0.2 rad/s step; identify dead time, τ (63 %) and steady gain."""
+    with plane_sitl(airborne=True, speedup=1.0) as srv:  # real time: no jitter x speedup
+        ap = adapter(srv.vehicles[0].port)
+        try:
+            ap.bring_up(HoldCommand(20.0, 0.0, 100.0), timeout_s=10.0)
+            assert ap.link.wait_until(lambda: abs(ap.latest_state().turn_rate_rad_s) < 0.005, 10.0)
+            log, lock = _record(ap)
+            t0 = ap.link.wait_until(lambda: len(log) > 3, 5.0) and log[-1][0]
+            ap.send(HoldCommand(20.0, 0.2, 100.0))
+            assert ap.link.wait_until(lambda: log[-1][0] > t0 + 6.0, 20.0)
+            with lock:
+                data = [(t - t0, w) for t, w in log if t >= t0]
+            dead = next(t for t, w in data if w > 0.01)
+            t63 = next(t for t, w in data if w > 0.63 * 0.2)
+            peak = max(w for _, w in data)
+            tail = [w for t, w in data if t > 4.0]
+            gain = sum(tail) / len(tail) / 0.2
+            print(
+                f"plane turn hold: dead {dead:.2f} s, tau {t63 - dead:.2f} s, "
+                f"gain {gain:.3f}, overshoot {100 * (peak / 0.2 - 1):.0f} %"
+            )
+            assert 0.1 < dead < 0.6
+            assert 0.05 < t63 - dead < 1.5
+            assert abs(gain - 1.0) < 0.03
+            assert peak < 0.2 * 1.4
+        finally:
+            ap.close()
+
+
+def test_rejections_are_named():
+    with plane_sitl(airborne=True, speedup=2.0) as srv:
+        ap = adapter(srv.vehicles[0].port)
+        try:
+            ap.bring_up(HoldCommand(20.0, 0.0, 100.0), timeout_s=10.0)
+            with pytest.raises(CommandRejectedError, match=r"GUIDED_CHANGE_SPEED.*DENIED"):
+                ap.change_speed(60.0)  # above AIRSPEED_MAX
+            with pytest.raises(CommandRejectedError, match=r"GUIDED_CHANGE_ALTITUDE.*DENIED"):
+                ap.change_altitude(0.0)
+            with pytest.raises(CommandRejectedError, match=r"GUIDED_CHANGE_HEADING.*DENIED"):
+                ap.change_heading(360.0, 1.0)
+            ap.set_mode(PlaneMode.LOITER)
+            assert ap.mode is AutopilotMode.OTHER
+            with pytest.raises(CommandRejectedError, match=r"GUIDED_CHANGE_SPEED.*FAILED"):
+                ap.change_speed(20.0)
+            # a streamed (not waited) command's rejection surfaces at the next send()
+            p = ap.change_heading(90.0, 1.0, wait=False)
+            assert p.done.wait(2.0) and p.result == 4
+            with pytest.raises(CommandRejectedError, match=r"GUIDED_CHANGE_HEADING.*FAILED"):
+                ap.send(HoldCommand(20.0, 0.0, 100.0))
+            ap.send(HoldCommand(20.0, 0.0, 100.0))  # reported once
+            # back to GUIDED: targets are re-sent after the mode is confirmed
+            ap.set_mode(PlaneMode.GUIDED)
+            assert ap.link.wait_until(lambda: ap.mode is AutopilotMode.HOLD, 3.0)
+        finally:
+            ap.close()
+
+
+def test_link_loss_detected_within_timeout():
+    srv = plane_sitl(airborne=True, speedup=1.0)
+    srv.start()
+    ap = adapter(srv.vehicles[0].port, hb=1.5)
+    try:
+        ap.connect(5.0)
+        assert ap.link_alive
+        srv.stop()
+        t = time.monotonic()
+        assert ap.link.link_lost.wait(3.0)
+        detected = time.monotonic() - t
+        assert detected <= 1.5 + 0.2
+        assert not ap.link_alive and ap.mode is AutopilotMode.FAILSAFE
+    finally:
+        ap.close()
+        srv.stop()

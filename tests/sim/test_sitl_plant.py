@@ -1,0 +1,134 @@
+"""The SITL plane's airframe response (sim/sitl/plant.py), measured without sockets."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.sitl.config import PlantParams
+from sim.sitl.plant import GRAVITY_MPS2, PlaneAirframe, PlaneDemand, overshoot_for_damping
+from uavform.models import HoldingParams
+from uavform.types import VehicleLimits
+
+DT = 0.01
+LIM = VehicleLimits(min_speed_mps=12.0, max_speed_mps=35.0, max_climb_rate_mps=5.0)
+
+
+def _run(af: PlaneAirframe, s, demand: PlaneDemand, t_s: float):
+    out = []
+    for _ in range(round(t_s / af.dt_s)):
+        s = af.step(s, demand)
+        out.append(s)
+    return s, out
+
+
+def _realistic(dt: float = DT, **kw) -> PlaneAirframe:
+    return PlaneAirframe(PlantParams(**kw), HoldingParams(), LIM, dt, realistic=True)
+
+
+def test_turn_dead_time_overshoot_and_frequency() -> None:
+    af = _realistic()
+    s0 = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    phi = math.radians(20.0)
+    _, traj = _run(af, s0, PlaneDemand(phi, 20.0, 100.0), 8.0)
+    t = np.arange(1, len(traj) + 1) * DT
+    w = np.array([s.turn_rate_rad_s for s in traj])
+    roll = np.array([s.roll_rad for s in traj])
+    # dead time: nothing moves before 0.23 s, then it does
+    first = t[np.argmax(np.abs(roll) > 1e-3 * phi)]
+    assert 0.23 <= first <= 0.26
+    # overshoot of the lightly damped roll mode, within the measured 12-25 %
+    over = roll.max() / roll[-1] - 1.0
+    assert 0.12 <= over <= 0.25
+    assert over == pytest.approx(overshoot_for_damping(0.48), abs=0.01)
+    # ~0.8 Hz: time from the first peak to the next trough is half a period
+    k_peak = int(np.argmax(roll))
+    k_trough = k_peak + int(np.argmin(roll[k_peak : k_peak + 200]))
+    assert (t[k_trough] - t[k_peak]) == pytest.approx(0.5 / 0.8, rel=0.05)
+    # steady turn rate: 0.75 g tan φ / V_tas with V_tas = 1.07 V_eas
+    v_tas = 1.07 * 20.0
+    assert w[-1] == pytest.approx(0.75 * GRAVITY_MPS2 * math.tan(phi) / v_tas, rel=1e-3)
+
+
+def test_roll_mode_discretisation_matches_fine_integration() -> None:
+    """The exact (ZOH) roll step against an independent RK4 of φ̈ = ωn²(u-φ) - 2ζωn φ̇."""
+    p = PlantParams(dead_time_s=0.0)
+    af = PlaneAirframe(p, HoldingParams(), LIM, 0.05, realistic=True)
+    s, _ = _run(af, af.initial(0, 0, 100, 0, 20), PlaneDemand(0.3, 20.0, 100.0), 1.0)
+    zeta = p.roll_damping
+    wn = 2 * math.pi * p.roll_freq_hz / math.sqrt(1 - zeta**2)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        return np.array([x[1], wn**2 * (0.3 - x[0]) - 2 * zeta * wn * x[1]])
+
+    x = np.zeros(2)
+    h = 1e-4
+    for _ in range(10000):
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert s.roll_rad == pytest.approx(x[0], abs=1e-9)
+    assert s.roll_rate_rad_s == pytest.approx(x[1], abs=1e-8)
+
+
+def test_airspeed_demand_is_rate_limited_up_and_down() -> None:
+    af = _realistic()
+    s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    s, traj = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 3.0)
+    # demand ramps at +1.2 m/s² (a rate limit, not a lag)
+    assert traj[-1].eas_demand_mps == pytest.approx(20.0 + 1.2 * 3.0, abs=1e-9)
+    s, _ = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 10.0)
+    assert s.eas_mps == pytest.approx(28.0, abs=0.01)
+    s, traj = _run(af, s, PlaneDemand(0.0, 20.0, 100.0), 2.0)
+    assert traj[-1].eas_demand_mps == pytest.approx(28.0 - 0.8 * 2.0, abs=1e-9)
+    # a 8 m/s step behaves like τ ≈ 4-5 s: 63 % reached after 4-6 s
+    s2 = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    _, traj = _run(af, s2, PlaneDemand(0.0, 28.0, 100.0), 10.0)
+    k63 = next(i for i, x in enumerate(traj) if x.eas_mps >= 20.0 + 0.632 * 8.0)
+    assert 4.0 <= (k63 + 1) * DT <= 6.0
+    # small steps reach 63 % in about a second
+    _, traj = _run(af, af.initial(0, 0, 100, 0, 20.0), PlaneDemand(0.0, 21.0, 100.0), 5.0)
+    k63 = next(i for i, x in enumerate(traj) if x.eas_mps >= 20.632)
+    assert 0.6 <= (k63 + 1) * DT <= 1.3
+
+
+def test_ground_speed_is_true_airspeed() -> None:
+    af = _realistic()
+    s, _ = _run(af, af.initial(0, 0, 100, 0.3, 20.0), PlaneDemand(0.0, 20.0, 100.0), 2.0)
+    st = af.vehicle_state(s, 2.0)
+    assert st.speed_mps == pytest.approx(1.07 * 20.0)
+    assert math.hypot(s.north_m, s.east_m) == pytest.approx(1.07 * 20.0 * 2.0, rel=1e-9)
+    assert math.atan2(s.east_m, s.north_m) == pytest.approx(0.3)
+
+
+def test_ideal_plane_is_the_holding_model() -> None:
+    """realistic=False: ω̇ = (g tan φ_d / V - ω)/τ_ω (4.3), no dead time, EAS = TAS."""
+    params = HoldingParams(tau_speed_s=1.0, tau_turn_s=0.5)
+    af = PlaneAirframe(PlantParams.ideal(), params, LIM, 0.02, realistic=False)
+    s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    phi = 0.3
+    s, _ = _run(af, s, PlaneDemand(phi, 20.0, 100.0), 1.0)
+    wc = GRAVITY_MPS2 * math.tan(phi) / 20.0
+    assert s.turn_rate_rad_s == pytest.approx(wc * (1 - math.exp(-1.0 / 0.5)), rel=1e-9)
+    s, _ = _run(af, s, PlaneDemand(0.0, 25.0, 100.0), 2.0)
+    assert s.eas_mps == pytest.approx(25.0 - 5.0 * math.exp(-2.0), rel=1e-9)
+    assert af.vehicle_state(s, 0).speed_mps == s.eas_mps
+
+
+def test_altitude_respects_climb_limit_and_settles() -> None:
+    af = _realistic()
+    s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    s, traj = _run(af, s, PlaneDemand(0.0, 20.0, 150.0), 60.0)
+    assert max(x.climb_rate_mps for x in traj) <= 5.0 + 1e-6
+    assert s.alt_m == pytest.approx(150.0, abs=0.05)
+
+
+def test_demand_validation() -> None:
+    with pytest.raises(ValueError, match="roll_rad"):
+        PlaneDemand(float("nan"), 20.0, 100.0)
+    with pytest.raises(ValueError, match="roll_damping"):
+        PlantParams(roll_damping=1.0)
