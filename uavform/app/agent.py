@@ -1,0 +1,318 @@
+"""One follower's upper layer, shared by every way of running a fleet.
+
+:class:`FollowerAgent` holds a follower's controller, its memory, the hold-command mapping
+and the per-run statistics; :class:`PlanBoard` carries the MPC plans that leaders publish
+(§5.3 step 2(d)).  The lockstep runner (:mod:`uavform.app.runner`) and the MAVLink runner
+(:mod:`uavform.app.mavlink_run`) drive the same agents — the same controller code runs in
+every setting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from uavform.controllers import registry
+from uavform.controllers.base import ControllerStep, LeaderPlan
+from uavform.hold import HoldMapper
+from uavform.scenario import FollowerSpec, ScheduleSegment
+from uavform.types import (
+    FormationSetpoint,
+    HoldCommand,
+    LeaderFrameOffset,
+    Pose,
+    VehicleLimits,
+    VehicleState,
+    wrap_pi,
+)
+
+LOG_COLUMNS = (
+    "t_s",
+    "vehicle",
+    "north_m",
+    "east_m",
+    "alt_m",
+    "heading_rad",
+    "speed_mps",
+    "turn_rate_rad_s",
+    "cmd_speed_mps",
+    "cmd_turn_rate_rad_s",
+    "cmd_alt_m",
+    "leader",
+    "range_m",
+    "bearing_rad",
+    "range_error_m",
+    "bearing_error_rad",
+    "u1",
+    "u2",
+    "saturated",
+    "events",
+)
+
+SETTLE_RANGE_M = 1.0
+SETTLE_BEARING_RAD = 0.01
+
+Plan = tuple[tuple[float, float], ...]
+
+
+@dataclass
+class FollowerSummary:
+    """Per-follower results (summary.json)."""
+
+    leader: str
+    controller: str
+    final_range_error_m: float
+    final_bearing_error_rad: float
+    settle_time_s: float | None
+    max_abs_cmd_speed_mps: float
+    max_abs_cmd_turn_rate_rad_s: float
+    min_range_m: float
+    control_energy: float
+    saturated_fraction: float
+    events: dict[str, int]
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def segment_at(schedule: tuple[ScheduleSegment, ...], t_s: float) -> ScheduleSegment | None:
+    """The schedule segment in force at ``t_s`` (None before the first)."""
+    seg = None
+    for s in schedule:
+        if s.t_s <= t_s + 1e-9:
+            seg = s
+        else:
+            break
+    return seg
+
+
+def setpoint_at(f: FollowerSpec, t_s: float) -> FormationSetpoint | LeaderFrameOffset:
+    """The follower's set point in force at ``t_s`` (runtime changes, §7.3.1)."""
+    sp = f.setpoint
+    for t_change, new in f.setpoint_changes:
+        if t_change <= t_s + 1e-9:
+            sp = new
+    return sp
+
+
+def schedule_plan(schedule: tuple[ScheduleSegment, ...], t_s: float, dt_s: float, n: int) -> Plan:
+    """A scripted leader's plan: its schedule sampled every ``dt_s`` from ``t_s``."""
+    out = []
+    for i in range(n):
+        seg = segment_at(schedule, t_s + i * dt_s)
+        out.append((seg.speed_mps, seg.turn_rate_rad_s) if seg else (0.0, 0.0))
+    return tuple(out)
+
+
+class PlanBoard:
+    """Published plans: vehicle → (start t_s, spacing s, inputs).  A plan computed during a
+    tick is transmitted over the interval: visible from the next tick (``commit``)."""
+
+    def __init__(self, schedules: dict[str, tuple[ScheduleSegment, ...]]) -> None:
+        self.schedules = schedules
+        self.plans: dict[str, tuple[float, float, Plan]] = {}
+        self.pending: dict[str, tuple[float, float, Plan]] = {}
+
+    def publish(self, vid: str, start_t_s: float, dt_s: float, plan: Plan) -> None:
+        if vid not in self.plans or self.plans[vid][0] != start_t_s:
+            self.pending[vid] = (start_t_s, dt_s, plan)
+
+    def commit(self) -> None:
+        if self.pending:
+            self.plans.update(self.pending)
+            self.pending.clear()
+
+    def plan_for(self, leader: str, t_s: float, dt_s: float) -> tuple[Plan, float]:
+        """(inputs from ``t_s`` on, spacing) of a leader's plan as a follower sees it."""
+        if leader in self.schedules:
+            return schedule_plan(self.schedules[leader], t_s, dt_s, 64), dt_s
+        if leader in self.plans:
+            start, pdt, inputs = self.plans[leader]
+            drop = max(0, math.floor((t_s - start) / pdt + 1e-9))
+            return inputs[drop:], pdt
+        return (), dt_s
+
+
+class FollowerAgent:
+    """A follower's controller, memory, hold mapping and statistics."""
+
+    __slots__ = (
+        "controller",
+        "every",
+        "hold",
+        "hold_memory",
+        "last",
+        "leader",
+        "leader_kind",
+        "memory",
+        "name",
+        "plan_dt_s",
+        "setpoint_kind",
+        "spec",
+        "stats",
+        "vid",
+    )
+
+    def __init__(
+        self, spec: FollowerSpec, dt_s: float, limits: VehicleLimits, own: VehicleState
+    ) -> None:
+        self.spec = spec
+        self.vid = spec.follower
+        self.leader = spec.leader
+        self.name = spec.controller.type
+        self.controller = registry.build(spec.controller.type, spec.controller.settings)
+        self.memory = self.controller.reset()
+        self.every = round(spec.controller.period_s / dt_s)
+        self.hold = HoldMapper(limits, spec.controller.period_s, spec.controller.hold)
+        self.hold_memory = self.hold.reset(own)
+        self.leader_kind = getattr(self.controller, "leader_input", VehicleState)
+        self.setpoint_kind = getattr(self.controller, "setpoint_input", None)
+        # spacing of the plans this controller publishes and expects (its own δT)
+        self.plan_dt_s = float(getattr(spec.controller.settings, "dt_s", spec.controller.period_s))
+        self.last: tuple[HoldCommand, ControllerStep] | None = None
+        self.stats: dict[str, Any] = {
+            "events": {},
+            "energy": 0.0,
+            "max_v": 0.0,
+            "max_w": 0.0,
+            "min_range": math.inf,
+            "sat": 0,
+            "n": 0,
+            "settled_from": None,
+            "last_row": None,
+        }
+
+    def due(self, k: int) -> bool:
+        """Whether the controller updates at tick ``k`` (its own period, ZOH in between)."""
+        return self.last is None or k % self.every == 0
+
+    def update(
+        self,
+        t: float,
+        st: VehicleState,
+        lst: VehicleState,
+        sp: FormationSetpoint | LeaderFrameOffset,
+        board: PlanBoard,
+    ) -> tuple[HoldCommand, ControllerStep]:
+        """One controller step and the hold mapping; returns (command, step)."""
+        kind = self.leader_kind
+        if kind is Pose:
+            lead_in: Any = lst.pose()
+        elif kind is LeaderPlan:
+            lp, pdt = board.plan_for(self.leader, t, self.plan_dt_s)
+            lead_in = LeaderPlan(lst, lp, pdt)
+        else:
+            lead_in = lst
+        if self.setpoint_kind is LeaderFrameOffset and isinstance(sp, FormationSetpoint):
+            sp_in: Any = sp.to_offset()
+        elif self.setpoint_kind is FormationSetpoint and isinstance(sp, LeaderFrameOffset):
+            sp_in = sp.to_setpoint()
+        else:
+            sp_in = sp
+        res = self.controller.step(t, st, lead_in, sp_in, self.memory)
+        self.memory = res.memory
+        if res.plan:
+            start = res.info.get("plan_start_t_s", t + self.plan_dt_s)
+            board.publish(self.vid, start, self.plan_dt_s, tuple(res.plan))
+        cmd, self.hold_memory, sat = self.hold.map(
+            res.output, st, lst.alt_m + sp.alt_offset_m, self.hold_memory
+        )
+        self.last = (cmd, res)
+        stats = self.stats
+        if res.events:
+            ev = stats["events"]
+            for e in res.events:
+                ev[e.value] = ev.get(e.value, 0) + 1
+        stats["sat"] += sat.speed or sat.turn_rate
+        stats["n"] += 1
+        return self.last
+
+    def record(
+        self,
+        t: float,
+        st: VehicleState,
+        lst: VehicleState,
+        sp: FormationSetpoint | LeaderFrameOffset,
+        dt: float,
+        saturated: bool,
+    ) -> tuple[Any, ...]:
+        """The log row of this tick (the command in force) and the statistics update."""
+        cmd, res = self.last  # type: ignore[misc]
+        dn = lst.north_m - st.north_m
+        de = lst.east_m - st.east_m
+        rng = math.hypot(dn, de)
+        brg = (math.pi + math.atan2(de, dn) - lst.heading_rad) % (2.0 * math.pi)
+        if isinstance(sp, FormationSetpoint):
+            d_l, d_b = sp.range_m, sp.bearing_rad
+        else:  # offsets: report the errors of the equivalent (l, η)
+            d_l = math.hypot(sp.forward_m, sp.right_m)
+            d_b = math.atan2(sp.right_m, sp.forward_m) if d_l > 0.0 else brg
+        e_l = d_l - rng
+        e_b = wrap_pi(d_b - brg)
+        s = self.stats
+        v, w = cmd.speed_mps, cmd.turn_rate_rad_s
+        s["energy"] += (v * v + w * w) * dt
+        if abs(v) > s["max_v"]:
+            s["max_v"] = abs(v)
+        if abs(w) > s["max_w"]:
+            s["max_w"] = abs(w)
+        if rng < s["min_range"]:
+            s["min_range"] = rng
+        if abs(e_l) < SETTLE_RANGE_M and abs(e_b) < SETTLE_BEARING_RAD:
+            if s["settled_from"] is None:
+                s["settled_from"] = t
+        else:
+            s["settled_from"] = None
+        u1, u2 = res.output.as_tuple()
+        events = "|".join(sorted(e.value for e in res.events)) if res.events else ""
+        row = (
+            t, self.vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
+            st.turn_rate_rad_s, v, w, cmd.alt_m, self.leader, rng, brg, e_l, e_b, u1, u2,
+            int(saturated), events,
+        )  # fmt: skip
+        s["last_row"] = row
+        return row
+
+    def summary(self) -> FollowerSummary:
+        s = self.stats
+        r = s["last_row"]
+        return FollowerSummary(
+            leader=self.leader,
+            controller=self.name,
+            final_range_error_m=r[14] if r else math.nan,
+            final_bearing_error_rad=r[15] if r else math.nan,
+            settle_time_s=s["settled_from"],
+            max_abs_cmd_speed_mps=s["max_v"],
+            max_abs_cmd_turn_rate_rad_s=s["max_w"],
+            min_range_m=s["min_range"],
+            control_energy=s["energy"],
+            saturated_fraction=s["sat"] / max(1, s["n"]),
+            events=dict(sorted(s["events"].items())),
+        )
+
+
+def leader_row(
+    t: float, vid: str, st: VehicleState, cmd: HoldCommand, saturated: bool
+) -> tuple[Any, ...]:
+    """The log row of a scripted (root) vehicle."""
+    return (
+        t, vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
+        st.turn_rate_rad_s, cmd.speed_mps, cmd.turn_rate_rad_s, cmd.alt_m,
+        "", "", "", "", "", "", "", int(saturated), "",
+    )  # fmt: skip
+
+
+__all__ = [
+    "LOG_COLUMNS",
+    "FollowerAgent",
+    "FollowerSummary",
+    "PlanBoard",
+    "leader_row",
+    "schedule_plan",
+    "segment_at",
+    "setpoint_at",
+]
+
+_unused: Callable[..., Any] | None = None
