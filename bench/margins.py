@@ -29,7 +29,19 @@ VARIANTS = {
     "C3": ("C3", []),
     # C3 with the arctan boundary layer widened (docs/hold_mapping.md)
     "C3w": ("C3", ["formation.wing.controller.settings.switching_width=2.5"]),
+    # with dead-time compensation by prediction (uavform/prediction.py), assumed d̂ = 0.3 s
+    "C1p": ("C1", ["formation.wing.controller.hold.dead_time_s=0.3"]),
+    "C2p": ("C2", ["formation.wing.controller.hold.dead_time_s=0.3"]),
+    "C3p": ("C3", ["formation.wing.controller.hold.dead_time_s=0.3"]),
+    "C3wp": (
+        "C3",
+        [
+            "formation.wing.controller.settings.switching_width=2.5",
+            "formation.wing.controller.hold.dead_time_s=0.3",
+        ],
+    ),
 }
+GRID_S = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8)
 
 
 def settles(variant: str, extra: list[str]) -> tuple[bool, float | None]:
@@ -56,12 +68,15 @@ def bisect(pred, lo: float, hi: float, iters: int = 6) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="runs/margins")
-    ap.add_argument("--controllers", default="C1,C2,C3,C3w")
+    ap.add_argument("--controllers", default=",".join(VARIANTS))
     args = ap.parse_args()
     out: dict[str, dict[str, object]] = {}
     for c in args.controllers.split(","):
         t0 = time.perf_counter()
         res: dict[str, object] = {}
+        res["settles_at_dead_time_s"] = {
+            f"{d:.1f}": settles(c, [f"vehicles.wing.autopilot.dead_time_s={d}"])[0] for d in GRID_S
+        }
         res["dead_time_margin_s"] = bisect(
             lambda d, c=c: settles(c, [f"vehicles.wing.autopilot.dead_time_s={d:.4f}"])[0],
             0.0,
@@ -81,6 +96,7 @@ def main() -> None:
             c,
             [
                 "vehicles.wing.autopilot.dead_time_s=0.4",
+                "formation.wing.controller.hold.tau_turn_s=0.12",
                 "vehicles.wing.autopilot.turn_rate_gain=0.75",
                 "vehicles.wing.autopilot.tau_turn_s=0.12",
             ],
@@ -89,6 +105,16 @@ def main() -> None:
         res["wall_s"] = round(time.perf_counter() - t0, 1)
         out[c] = res
         print(c, json.dumps(res), file=sys.stderr, flush=True)
+    print(f"{'variant':8s} {'d max':>6s} {'gain':>11s} {'ArduPlane-like':>15s}  settles at d =")
+    for name, r in out.items():
+        grid = " ".join(
+            f"{d}:{'y' if ok else 'n'}" for d, ok in r["settles_at_dead_time_s"].items()
+        )
+        ap_like = r["arduplane_like"]["settles"]
+        print(
+            f"{name:8s} {r['dead_time_margin_s']:6.2f} "
+            f"{r['turn_gain_min']:.2f}-{r['turn_gain_max']:.2f} {ap_like!s:>15s}  {grid}"
+        )
     path = Path(args.out)
     path.mkdir(parents=True, exist_ok=True)
     (path / "margins.json").write_text(json.dumps(out, indent=2) + "\n")

@@ -42,6 +42,8 @@ class HoldMappingSettings:
     turn_rate_gain: float = 0.0  # k_ω
     turn_filter_s: float = 0.05  # time constant of the ω̇_d filter (0 = raw difference)
     speed_ref_bleed_s: float = 0.0  # 0 = off
+    #: assumed autopilot dead time d̂ to compensate by prediction (uavform.prediction); 0 = off
+    dead_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -52,6 +54,7 @@ class HoldMappingSettings:
             "turn_rate_gain",
             "turn_filter_s",
             "speed_ref_bleed_s",
+            "dead_time_s",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from uavform.errors import ConfigError
+from uavform.errors import ConfigError, InvalidValueError
 from uavform.geometry import Edge, FormationGraph
 from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
@@ -39,6 +39,40 @@ class InitialSpec:
     turn_rate_rad_s: float = 0.0
 
 
+#: MAVLink firmware families an external vehicle may run (bridges.mavlink.FIRMWARES)
+MAVLINK_FIRMWARES = ("arduplane", "ardurover", "arducopter", "px4")
+#: pymavlink connection-string prefixes accepted for an external vehicle
+MAVLINK_URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/dev/", "COM")
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkSpec:
+    """An external MAVLink vehicle (``uavform simulate --via mavlink``): not spawned; the
+    run connects to ``url`` and brings it up (pre-arm, arm, take-off, GUIDED) or finds it in
+    GUIDED.  Ignored by lockstep runs."""
+
+    url: str
+    firmware: str
+    sysid: int | None = None  # target system id; None: the first vehicle heard
+    takeoff_alt_m: float = 50.0  # the vehicle's take-off altitude (ArduPlane TKOFF_ALT)
+    signing_key_file: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.url.startswith(MAVLINK_URL_PREFIXES):
+            raise InvalidValueError(
+                "url",
+                self.url,
+                "a pymavlink connection string: "
+                + ", ".join(p + "..." for p in MAVLINK_URL_PREFIXES),
+            )
+        if self.firmware not in MAVLINK_FIRMWARES:
+            raise InvalidValueError("firmware", self.firmware, " | ".join(MAVLINK_FIRMWARES))
+        if self.sysid is not None and not 1 <= self.sysid <= 255:
+            raise InvalidValueError("sysid", self.sysid, "an integer in [1, 255]")
+        if not (math.isfinite(self.takeoff_alt_m) and self.takeoff_alt_m > 0.0):
+            raise InvalidValueError("takeoff_alt_m", self.takeoff_alt_m, "a number > 0")
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
     id: str
@@ -47,6 +81,7 @@ class VehicleSpec:
     limits: VehicleLimits
     autopilot: HoldingParams
     schedule: tuple[ScheduleSegment, ...] = ()
+    mavlink: MavlinkSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -100,6 +135,13 @@ class Scenario:
         if not (math.isfinite(self.duration_s) and self.duration_s >= self.dt_s):
             raise ConfigError("duration_s", self.duration_s, f">= control_period_s ({self.dt_s})")
         for i, f in enumerate(self.followers):
+            d = f.controller.hold.dead_time_s
+            if d > 0.0 and round(d / f.controller.period_s) < 1:
+                raise ConfigError(
+                    f"formation.{f.follower}.controller.hold.dead_time_s",
+                    d,
+                    f"0 or at least half the controller period ({f.controller.period_s} s)",
+                )
             ratio = f.controller.period_s / self.dt_s
             if not (ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
                 raise ConfigError(

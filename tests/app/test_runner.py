@@ -143,3 +143,26 @@ def test_chapter5_mpc_scenarios_reach_their_formations(name):
     summary = res.summary()
     if name == "ch5_dmpc_chain5":
         assert summary["formation_levels"] == {"1": 1, "2": 2, "3": 3, "4": 4, "5": 5}
+
+
+@pytest.mark.parametrize("controller", ["C1", "C2", "C3"])
+def test_dead_time_compensation(controller):
+    """An autopilot with 0.4 s of dead time (ArduPlane measured 0.23-0.4 s): C3 with thesis
+    gains loses the formation (its delay margin is ~0.16 s, bench/margins.py); evaluating
+    the laws on the states predicted 0.4 s ahead (uavform.prediction) restores it."""
+    sets = [
+        f"formation.wing.controller.type={controller}",
+        "formation.wing.controller.settings={}",
+        "vehicles.wing.autopilot.dead_time_s=0.4",
+    ]
+    base = config.load(config.resolve("ch4_c2_turns"), sets)
+    plain = run(base).followers["wing"]
+    comp = run(
+        config.load(
+            config.resolve("ch4_c2_turns"),
+            [*sets, "formation.wing.controller.hold.dead_time_s=0.4"],
+        )
+    ).followers["wing"]
+    assert comp.settle_time_s is not None and comp.settle_time_s < 150.0
+    if controller == "C3":
+        assert plain.settle_time_s is None

@@ -10,6 +10,7 @@ every setting.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 from uavform.controllers import registry
 from uavform.controllers.base import ControllerStep, LeaderPlan
 from uavform.hold import HoldMapper
+from uavform.prediction import extrapolate, predict_own, predictor_model
 from uavform.scenario import FollowerSpec, ScheduleSegment
 from uavform.types import (
     FormationSetpoint,
@@ -143,12 +145,14 @@ class FollowerAgent:
         "every",
         "hold",
         "hold_memory",
+        "in_flight",
         "last",
         "leader",
         "leader_kind",
         "memory",
         "name",
         "plan_dt_s",
+        "predictor",
         "setpoint_kind",
         "spec",
         "stats",
@@ -172,6 +176,15 @@ class FollowerAgent:
         # spacing of the plans this controller publishes and expects (its own δT)
         self.plan_dt_s = float(getattr(spec.controller.settings, "dt_s", spec.controller.period_s))
         self.last: tuple[HoldCommand, ControllerStep] | None = None
+        # dead-time compensation: the commands sent within the assumed dead time
+        hold = spec.controller.hold
+        n_delay = round(hold.dead_time_s / spec.controller.period_s)
+        self.in_flight: deque[HoldCommand] | None = deque(maxlen=n_delay) if n_delay else None
+        self.predictor = (
+            predictor_model(hold.tau_speed_s, hold.tau_turn_s, spec.controller.period_s)
+            if n_delay
+            else None
+        )
         self.stats: dict[str, Any] = {
             "events": {},
             "energy": 0.0,
@@ -197,6 +210,18 @@ class FollowerAgent:
         board: PlanBoard,
     ) -> tuple[HoldCommand, ControllerStep]:
         """One controller step and the hold mapping; returns (command, step)."""
+        in_flight = self.in_flight
+        st_ctrl, t_ctrl = st, t
+        if in_flight is not None:  # evaluate the law where the next command takes effect
+            if len(in_flight) < (in_flight.maxlen or 0):
+                in_flight.extendleft(
+                    [HoldCommand(st.speed_mps, st.turn_rate_rad_s, st.alt_m)]
+                    * ((in_flight.maxlen or 0) - len(in_flight))
+                )
+            st_ctrl = predict_own(st, in_flight, self.spec.controller.period_s, self.predictor)
+            t_ctrl = t + (st_ctrl.t_s - st.t_s)
+            if self.leader_kind is not Pose:
+                lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)
         kind = self.leader_kind
         if kind is Pose:
             lead_in: Any = lst.pose()
@@ -211,14 +236,16 @@ class FollowerAgent:
             sp_in = sp.to_setpoint()
         else:
             sp_in = sp
-        res = self.controller.step(t, st, lead_in, sp_in, self.memory)
+        res = self.controller.step(t_ctrl, st_ctrl, lead_in, sp_in, self.memory)
         self.memory = res.memory
         if res.plan:
             start = res.info.get("plan_start_t_s", t + self.plan_dt_s)
             board.publish(self.vid, start, self.plan_dt_s, tuple(res.plan))
         cmd, self.hold_memory, sat = self.hold.map(
-            res.output, st, lst.alt_m + sp.alt_offset_m, self.hold_memory
+            res.output, st_ctrl, lst.alt_m + sp.alt_offset_m, self.hold_memory
         )
+        if in_flight is not None:
+            in_flight.append(cmd)
         self.last = (cmd, res)
         stats = self.stats
         if res.events:

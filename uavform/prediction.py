@@ -1,0 +1,86 @@
+"""Dead-time compensation: states predicted to the time the next command takes effect.
+
+A real autopilot answers a hold command after a dead time d (≈ 0.23-0.4 s on ArduPlane,
+ARCHITECTURE.md).  A controller designed for the delay-free model (4.2)-(4.3) then acts on
+stale information; its delay margin is small (bench/margins.py).  The remedy is a predictor
+(Smith's idea, in state form): the controller is evaluated at t + d, on
+
+- the follower's own state propagated through the commands already sent but not yet acting
+  (they are known: the agent sent them), with the assumed autopilot model, and
+- the leader's state extrapolated by d on a constant-speed, constant-turn-rate arc
+  (:func:`extrapolate`; C3 extrapolates its own pose-only leader estimate internally).
+
+Pure functions; the agent keeps the queue of in-flight commands.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from uavform.models import HoldingParams, HoldingStep
+from uavform.types import HoldCommand, VehicleState, wrap_pi
+
+
+def extrapolate(state: VehicleState, horizon_s: float) -> VehicleState:
+    """``state`` moved ``horizon_s`` ahead with speed and turn rate held (exact arc)."""
+    if horizon_s <= 0.0:
+        return state
+    v, w = state.speed_mps, state.turn_rate_rad_s
+    psi = state.heading_rad
+    dpsi = w * horizon_s
+    if abs(dpsi) < 1e-9:
+        dn = v * horizon_s * math.cos(psi)
+        de = v * horizon_s * math.sin(psi)
+    else:
+        r = v / w
+        dn = r * (math.sin(psi + dpsi) - math.sin(psi))
+        de = r * (math.cos(psi) - math.cos(psi + dpsi))
+    return VehicleState(
+        state.t_s + horizon_s,
+        state.north_m + dn,
+        state.east_m + de,
+        state.alt_m + state.climb_rate_mps * horizon_s,
+        wrap_pi(psi + dpsi),
+        v,
+        w,
+        state.climb_rate_mps,
+        state.speed_rate_mps2,
+        state.turn_accel_rad_s2,
+    )
+
+
+def predict_own(
+    state: VehicleState, in_flight: Sequence[HoldCommand], dt_s: float, model: HoldingStep
+) -> VehicleState:
+    """The own state after the in-flight commands have acted, one per ``dt_s`` in order,
+    through the assumed holding model ``model`` (a :class:`HoldingStep` over ``dt_s``)."""
+    x = (
+        state.north_m,
+        state.east_m,
+        state.heading_rad,
+        state.speed_mps,
+        state.turn_rate_rad_s,
+        state.alt_m,
+        state.climb_rate_mps,
+    )
+    for cmd in in_flight:
+        x = model.step(x, cmd.speed_mps, cmd.turn_rate_rad_s, x[5], 0.0)
+    n, e, psi, v, w, _, _ = x
+    return VehicleState(
+        state.t_s + dt_s * len(in_flight),
+        n,
+        e,
+        state.alt_m,
+        psi,
+        v,
+        w,
+        state.climb_rate_mps,
+        state.speed_rate_mps2,
+        state.turn_accel_rad_s2,
+    )
+
+
+def predictor_model(tau_speed_s: float, tau_turn_s: float, dt_s: float) -> HoldingStep:
+    """The assumed planar autopilot model used for prediction (altitude not predicted)."""
+    return HoldingStep(HoldingParams(tau_speed_s, tau_turn_s, 0.0, 0.0), dt_s)
