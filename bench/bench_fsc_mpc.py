@@ -2,7 +2,9 @@
 
 Run: /tmp/venv/bin/python bench/bench_fsc_mpc.py [--repeats 5] [--reference]
 Prints median / p95 / max over all steps of all repeats (the first, warm-up run is
-discarded).  ``--reference`` also times the SLSQP reference solve.
+discarded), the SQP iteration counts (machine-independent: one iteration = one exact
+Hessian + one QP) and solves per second.  ``--reference`` also times the SLSQP reference
+solve.  On a shared machine pin it, e.g. ``taskset -c 1 python bench/bench_fsc_mpc.py``.
 """
 
 from __future__ import annotations
@@ -14,14 +16,24 @@ import numpy as np
 
 from uavform.app.thesis_tables import ScheduledReference, reference_651, reference_at_rest
 from uavform.controllers._mpc_model import unicycle_step
-from uavform.controllers.fsc_mpc import FscMpcController, reference_solve
+from uavform.controllers.fsc_mpc import (
+    FscMpcController,
+    FscMpcSettings,
+    MpcState,
+    reference_solve,
+)
 from uavform.types import LeaderFrameOffset, VehicleState
 
 ZERO = LeaderFrameOffset(0.0, 0.0)
 
 
-def run(ref: ScheduledReference, start, n: int, use_reference: bool = False) -> list[float]:
-    ctrl = FscMpcController()
+ITERS: list[int] = []
+
+
+def run(
+    ref: ScheduledReference, start, n: int, use_reference: bool = False, state=None
+) -> list[float]:
+    ctrl = FscMpcController(FscMpcSettings(state=state) if state else None)
     dt = ctrl.settings.dt_s
     x, y, th = start
     mem = ctrl.reset()
@@ -37,6 +49,7 @@ def run(ref: ScheduledReference, start, n: int, use_reference: bool = False) -> 
         else:
             res = ctrl.step(t, own, lead, ZERO, mem)
         times.append(time.perf_counter() - t0)
+        ITERS.append(int(res.info["iterations"]))
         mem = res.memory
         v, w = res.output.as_tuple()
         x, y, th = unicycle_step(x, y, th, v, w, dt)
@@ -45,9 +58,12 @@ def run(ref: ScheduledReference, start, n: int, use_reference: bool = False) -> 
 
 def report(name: str, times: list[float]) -> None:
     a = np.array(times) * 1e3
+    it = np.array(ITERS[-a.size :])
     print(
-        f"{name:<34} n={a.size:4d}  median {np.median(a):6.3f} ms  "
-        f"p95 {np.percentile(a, 95):6.3f} ms  max {a.max():6.3f} ms"
+        f"{name:<44} n={a.size:4d}  median {np.median(a):6.3f} ms  "
+        f"p95 {np.percentile(a, 95):6.3f} ms  max {a.max():6.3f} ms  "
+        f"{1e3 * a.size / a.sum():6.0f} solves/s  SQP iterations mean {it.mean():.2f} "
+        f"median {np.median(it):.0f} max {it.max()}"
     )
 
 
@@ -56,18 +72,37 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--reference", action="store_true")
     args = ap.parse_args()
+    half = 1.5707963267948966
     cases = {
-        "§6.5.1 tracking (60 steps)": (reference_651(), (0.0, 3.0, 0.0), 60),
-        "§6.5.2 start 1 (20 steps)": (reference_at_rest(), (1.0, 0.0, 1.5707963267948966), 20),
+        "§6.5.1 tracking (60 steps)": (reference_651(), (0.0, 3.0, 0.0), 60, None),
+        "§6.5.2 start 1, polar (20 steps)": (
+            reference_at_rest(),
+            (1.0, 0.0, half),
+            20,
+            MpcState.AUTO,
+        ),
+        "§6.5.2 start 2, polar (20 steps)": (
+            reference_at_rest(),
+            (-0.5, 0.867, half),
+            20,
+            MpcState.AUTO,
+        ),
+        "§6.5.2 start 1, Cartesian (20 steps)": (
+            reference_at_rest(),
+            (1.0, 0.0, half),
+            20,
+            MpcState.CARTESIAN,
+        ),
     }
-    for name, (ref, start, n) in cases.items():
-        run(ref, start, n)  # warm-up
+    for name, (ref, start, n, state) in cases.items():
+        run(ref, start, n, state=state)  # warm-up
         times: list[float] = []
         for _ in range(args.repeats):
-            times += run(ref, start, n)
+            times += run(ref, start, n, state=state)
         report(f"FSC-MPC SQP, {name}", times)
         if args.reference:
-            report(f"SLSQP reference, {name}", run(ref, start, n, use_reference=True))
+            times = run(ref, start, n, use_reference=True, state=state)
+            report(f"SLSQP reference, {name}", times)
 
 
 if __name__ == "__main__":

@@ -137,6 +137,27 @@ class SimVehicle:
         self._state = VehicleState(self.t_s, n, e, h, psi, v, w, hd, vdot, wdot)
         return self._state
 
+    def reference_state(self) -> VehicleState:
+        """The state as a scripted reference publishes it: a channel without lag (τ = 0, no
+        dead time) reports the input in force from now on, so a tracker sees the
+        reference input [v_r(k), ω_r(k)] of this sample (Ch. 6), not the previous one."""
+        st = self.latest_state()
+        p = self.params
+        if self._delay_steps or (p.tau_speed_s > 0.0 and p.tau_turn_s > 0.0):
+            return st
+        v = self._cmd.speed_mps if p.tau_speed_s == 0.0 else st.speed_mps
+        w = (
+            self._cmd.turn_rate_rad_s * p.turn_rate_gain
+            if p.tau_turn_s == 0.0
+            else st.turn_rate_rad_s
+        )
+        if v == st.speed_mps and w == st.turn_rate_rad_s:
+            return st
+        return VehicleState(
+            st.t_s, st.north_m, st.east_m, st.alt_m, st.heading_rad, v, w,
+            st.climb_rate_mps, st.speed_rate_mps2, st.turn_accel_rad_s2,
+        )  # fmt: skip
+
     def set_heading(self, heading_rad: float) -> None:
         """Re-orient the vehicle instantly (scripted reference perturbations, §6.5.1)."""
         from uavform.types import wrap_pi

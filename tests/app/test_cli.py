@@ -156,8 +156,9 @@ BAD = [
             'formation.1={leader = "wing", follower = "leader", controller = {type = "C1"}, '
             "setpoint = {range_m = 50.0, bearing_rad = 3.14}}",
         ],
-        "formation",
+        "an acyclic graph",
     ),
+    ("index beyond the end", ["--set", "formation.5.leader=wing"], "formation.5"),
     ("bad override syntax", ["--set", "no_equals_sign"], "--set"),
     ("bad kind", ["--set", "vehicles.wing.kind=helicopter"], "vehicles.wing.kind"),
     (
@@ -176,6 +177,7 @@ def test_bad_input_exit_2_one_line_no_output(tmp_path, capsys, what, args, field
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert err.startswith("uavform: error: ") and field in err and "allowed" in err
+    assert "(missing)" not in err or what == "missing"
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 

@@ -39,10 +39,15 @@ def test_table_62_aicardi_cases_2_and_3_reproduced():
     aic = [r for r in rows if r.controller == "Aicardi"]
     assert aic[1].reproduced == pytest.approx(586.2641, abs=1e-3)
     assert aic[2].reproduced == pytest.approx(69.7075, abs=1e-3)
-    for a, f in pairs:
+    fsc = [r for r in rows if r.controller == "FSC-MPC"]
+    for (a, f), row in zip(pairs, fsc, strict=True):
         assert np.linalg.norm(a.errors[-1]) < 1e-2  # Aicardi reaches the goal in 4 s
         assert np.all(np.abs(f.inputs[:, 0]) <= 4.0) and np.all(np.abs(f.inputs[:, 1]) <= 0.8)
         assert f.energy() < a.energy() / 10
+        # the FSC-MPC in the polar state (6.8) reaches the goal within 10 s too, with the
+        # published control energy to within 20 % (10.87 / 6.04 / 4.38 vs 10.50 / 6.15 / 3.70)
+        assert np.linalg.norm(f.errors[-1]) < 1e-2
+        assert row.reproduced == pytest.approx(row.published, rel=0.2)
 
 
 def test_simvehicle_loop_matches_exact_unicycle():
@@ -67,6 +72,7 @@ def test_simvehicle_loop_matches_exact_unicycle():
 def test_case_653_functions_run():
     c1 = tt.case_653_1()
     assert [r.name for r in c1] == ["Samson", "FSC-MPC"]
+    assert np.linalg.norm(c1[1].errors[-1]) < 1e-2  # parks where the reference stopped
     (c2,) = tt.case_653_2()
     assert np.linalg.norm(c2.errors[-1]) < 1e-3
     assert np.all(np.abs(c2.inputs[:, 0]) <= 5.0)

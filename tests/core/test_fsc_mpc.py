@@ -9,20 +9,37 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from uavform.controllers._mpc_model import unicycle_step
-from uavform.controllers._mpc_sqp import cost_and_z1, derivatives, qp_box_one_row
+from uavform.controllers._mpc_model import (
+    error_step_all,
+    error_step_hess,
+    error_step_jac,
+    polar_output,
+    polar_output_derivs,
+    unicycle_step,
+)
+from uavform.controllers._mpc_sqp import (
+    constraint as _constraint,
+)
+from uavform.controllers._mpc_sqp import (
+    cost_and_z1,
+    derivatives,
+    first_state,
+    min_first_state,
+    qp_box_one_row,
+)
 from uavform.controllers.base import Event, OutputKind
 from uavform.controllers.fsc_mpc import (
     FscMpcController,
     FscMpcMemory,
     FscMpcSettings,
     InputPenalty,
+    MpcState,
     Relaxation,
     SolveStatus,
     diag,
     reference_solve,
 )
-from uavform.controllers.tracking import tracking_error
+from uavform.controllers.tracking import polar_coordinates, relative_pose, tracking_error
 from uavform.errors import InvalidValueError
 from uavform.types import LeaderFrameOffset, VehicleState
 
@@ -132,15 +149,16 @@ def test_closed_loop_matches_accurate_slsqp_reference_solve():
         assert ra.info["cost"] <= rb.info["cost"] * (1 + 1e-5) + 1e-6
 
 
-@pytest.mark.parametrize(
-    "start", [(1.0, 0.0, math.pi / 2), (-0.5, 0.867, math.pi / 2), (-0.5, -0.867, math.pi / 2)]
-)
-def test_652_stabilization_contracts_until_an_aligned_lateral_offset(start):
+STARTS_652 = [(1.0, 0.0, math.pi / 2), (-0.5, 0.867, math.pi / 2), (-0.5, -0.867, math.pi / 2)]
+
+
+@pytest.mark.parametrize("start", STARTS_652)
+def test_652_cartesian_state_stalls_at_an_aligned_lateral_offset(start):
     """With z = z_e (6.3) and P = I, (6.15) cannot be met once the robot is aligned beside
     the goal (y_e shrinks only to second order): the error decreases monotonically to a
-    small lateral offset and every later step reports CONTRACTION_RELAXED (the thesis'
-    Figs. 6.6-6.12 reach the goal; see docs/thesis_tables.md)."""
-    ctrl = FscMpcController()
+    small lateral offset and every later step reports CONTRACTION_RELAXED
+    (docs/thesis_tables.md) — why stabilization uses the polar state."""
+    ctrl = FscMpcController(FscMpcSettings(state=MpcState.CARTESIAN))
     out = _loop(ctrl, _rest, start, 20)
     _check_contract(ctrl, out)
     norms = [float(np.linalg.norm(z0)) for _, z0, _ in out]
@@ -148,7 +166,165 @@ def test_652_stabilization_contracts_until_an_aligned_lateral_offset(start):
     final = out[-1][2]
     assert np.linalg.norm(final) < 0.2 * np.linalg.norm(out[0][1])
     assert abs(final[0]) < 1e-6 and abs(final[2]) < 1e-6  # what is left is lateral
+    assert abs(final[1]) > 0.02
     assert Event.CONTRACTION_RELAXED in out[-1][0].events
+
+
+def _zq(z_e):
+    """(6.8) of the goal at the origin seen from the robot (the error's polar form)."""
+    return polar_coordinates(relative_pose((0.0, 0.0, 0.0), z_e))
+
+
+@pytest.mark.parametrize("state", [MpcState.POLAR, MpcState.AUTO])
+@pytest.mark.parametrize("start", STARTS_652)
+def test_652_polar_state_reaches_the_goal_within_10_s(start, state):
+    """§6.5.2: with z = z_q (6.8) the FSC-MPC stabilizes the robot at [0, 0, 0] within the
+    thesis' 10 s, contracting ‖z_q‖ (6.15) at every step, inputs within U."""
+    ctrl = FscMpcController(FscMpcSettings(state=state))
+    dt = ctrl.settings.dt_s
+    x, y, th = start
+    mem = ctrl.reset()
+    s = ctrl.settings
+    for k in range(20):
+        own = VehicleState(k * dt, x, y, 0.0, th, 0.0, 0.0)
+        res = ctrl.step(k * dt, own, _rest(k * dt), ZERO, mem)
+        mem = res.memory
+        v, w = res.output.as_tuple()
+        assert s.min_speed_mps <= v <= s.max_speed_mps
+        assert s.min_turn_rate_rad_s <= w <= s.max_turn_rate_rad_s
+        assert all(math.isfinite(val) for val in res.info.values())
+        x1, y1, th1 = unicycle_step(x, y, th, v, w, dt)
+        dist = math.hypot(x, y)
+        if dist > s.polar_min_range_m:
+            assert res.info["polar"] == 1.0
+            status = SolveStatus(int(res.info["status"]))
+            assert status in (SolveStatus.OPTIMAL, SolveStatus.SUBOPTIMAL), k  # never relaxed
+            # realized contraction of z_q, with φ, α re-measured by (6.8)
+            n0 = float(np.linalg.norm(_zq((x, y, th))))
+            n1 = float(np.linalg.norm(_zq((x1, y1, th1))))
+            assert n1 <= s.rho * n0 + s.contraction_abs_tol * 1.01, (k, n0, n1)
+        x, y, th = x1, y1, th1
+    assert math.hypot(x, y) < 1e-2
+    assert abs(math.remainder(th, 2 * math.pi)) < 1e-2
+
+
+def test_653_case1_reference_stops_and_the_robot_parks_on_it():
+    """§6.5.3 case 1: the reference backs up on an arc and stops at 5 s; AUTO tracks it in z_e,
+    then stabilizes at its final pose in z_q."""
+    ctrl = FscMpcController(FscMpcSettings(state=MpcState.AUTO))
+
+    def ref(t):
+        x, y, th = unicycle_step(0.0, 0.0, math.pi / 2, -1.0, 0.1, min(t, 5.0))
+        v, w = (-1.0, 0.1) if t < 5.0 - 1e-9 else (0.0, 0.0)
+        return VehicleState(t, x, y, 0.0, th, v, w)
+
+    out = _loop(ctrl, ref, (10.0, 10.0, math.pi / 2), 60)
+    polar = [r.info["polar"] for r, _, _ in out]
+    assert polar[:10] == [0.0] * 10  # tracking while the reference moves
+    assert 1.0 in polar[10:]
+    assert np.linalg.norm(out[-1][2]) < 1e-2
+
+
+def test_polar_problem_state_is_68_of_the_relative_pose():
+    """The polar state the MPC contracts is (6.8) as printed (φ = atan2(−y, −x), α = φ − θ)
+    of the robot in the goal frame, and the lifted map of the prediction agrees with it."""
+    ctrl = FscMpcController(FscMpcSettings(state=MpcState.POLAR))
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        lead = VehicleState(0, *rng.uniform(-2, 2, 2), 0.0, rng.uniform(-3, 3), 0.0, 0.0)
+        own = VehicleState(0, *rng.uniform(-2, 2, 2), 0.0, rng.uniform(-3, 3), 0.0, 0.0)
+        pb = ctrl.problem(own, lead, ZERO)
+        rel = relative_pose(
+            (lead.north_m, lead.east_m, lead.heading_rad),
+            (own.north_m, own.east_m, own.heading_rad),
+        )
+        np.testing.assert_allclose(pb.output(pb.z0), polar_coordinates(rel), atol=1e-12)
+        _, phi, alpha = polar_coordinates(rel)
+        assert phi == pytest.approx(math.atan2(-rel[1], -rel[0]), abs=1e-12)
+        assert math.remainder(alpha - (phi - rel[2]), 2 * math.pi) == pytest.approx(0, abs=1e-12)
+
+
+def test_polar_output_derivatives_match_finite_differences():
+    rng = np.random.default_rng(4)
+    e = 1e-6
+    for _ in range(30):
+        z = tuple(rng.uniform(-2, 2, 3))
+        prev = math.atan2(z[1], z[0]) + rng.choice([-2 * math.pi, 0.0, 2 * math.pi])
+        y, jac, hh = polar_output_derivs(z, prev, 2 * math.pi, 1e-9)
+        assert y == pytest.approx(polar_output(z, prev, 2 * math.pi))
+        assert abs(y[2] - prev) <= math.pi
+        jn = np.array(
+            [
+                (
+                    np.array(polar_output(tuple(z + e * d), prev, 0.0))
+                    - polar_output(tuple(z - e * d), prev, 0.0)
+                )
+                / (2 * e)
+                for d in np.eye(3)
+            ]
+        ).T
+        np.testing.assert_allclose(np.array(jac).reshape(3, 3), jn, atol=1e-6)
+        for m, (ixx, ixy, iyy) in ((0, (0, 1, 2)), (2, (3, 4, 5)), (1, (3, 4, 5))):
+            hn = np.array(
+                [
+                    (
+                        np.array(polar_output_derivs(tuple(z + e * d), prev, 0.0, 1e-9)[1])
+                        - polar_output_derivs(tuple(z - e * d), prev, 0.0, 1e-9)[1]
+                    ).reshape(3, 3)[m, :2]
+                    / (2 * e)
+                    for d in np.eye(3)[:2]
+                ]
+            )
+            np.testing.assert_allclose(hn, [[hh[ixx], hh[ixy]], [hh[ixy], hh[iyy]]], atol=1e-5)
+
+
+def test_fused_error_step_matches_the_separate_functions():
+    rng = np.random.default_rng(9)
+    for _ in range(100):
+        z = tuple(rng.uniform(-2, 2, 3))
+        v = rng.uniform(-4, 4)
+        w = rng.choice([rng.uniform(-0.8, 0.8), rng.uniform(-0.03, 0.03)])
+        inc = tuple(rng.uniform(-1, 1, 3))
+        zn, a, b, hx, hy = error_step_all(z, v, w, inc, 0.5)
+        z2, a2, b2 = error_step_jac(z, v, w, inc, 0.5)
+        hx2, hy2 = error_step_hess(z, v, w, inc, 0.5)
+        np.testing.assert_allclose(zn, z2, atol=1e-14)
+        np.testing.assert_allclose(a, a2, atol=1e-14)
+        np.testing.assert_allclose(b, b2, atol=1e-13)
+        np.testing.assert_allclose(hx, hx2, atol=1e-12)
+        np.testing.assert_allclose(hy, hy2, atol=1e-12)
+
+
+@pytest.mark.parametrize("state", [MpcState.CARTESIAN, MpcState.POLAR])
+def test_feasibility_search_finds_the_box_minimum_of_the_first_state(state):
+    """min_first_state (the 2-D search over u_0) against a dense brute-force grid."""
+    ctrl = FscMpcController(FscMpcSettings(state=state))
+    rng = np.random.default_rng(21)
+    vs = np.linspace(-4, 4, 161)
+    ws = np.linspace(-0.8, 0.8, 161)
+    for _ in range(6):
+        own = VehicleState(0, *rng.uniform(-3, 3, 2), 0.0, rng.uniform(-3, 3), 0.0, 0.0)
+        lead = VehicleState(0, 0.0, 0.0, 0.0, 0.0, *rng.choice([(0.0, 0.0), (1.0, 0.2)]))
+        pb = ctrl.problem(own, lead, ZERO)
+        v, w, m = min_first_state(pb, (0.0, 0.0), -math.inf)
+        assert -4 <= v <= 4 and -0.8 <= w <= 0.8
+        assert m == pytest.approx(_constraint(pb, first_state(pb, v, w)) + pb.kappa, rel=1e-12)
+        brute = min(_constraint(pb, first_state(pb, a, b)) for a in vs for b in ws) + pb.kappa
+        assert m <= brute + 1e-9 * (1 + brute)
+
+
+def test_semidefinite_p_is_accepted_and_new_fields_validated():
+    FscMpcSettings(p=diag(1.0, 1.0, 0.0))  # §7.3.2
+    assert FscMpcSettings().state is MpcState.AUTO
+    for kwargs, name in (
+        ({"p": diag(0.0, 0.0, 0.0)}, "p"),
+        ({"state": "polar"}, "state"),
+        ({"polar_min_range_m": -1.0}, "polar_min_range_m"),
+        ({"max_relaxed_iterations": 0}, "max_relaxed_iterations"),
+    ):
+        with pytest.raises(InvalidValueError) as err:
+            FscMpcSettings(**kwargs)
+        assert err.value.field == name
 
 
 def test_653_case2_stop_and_reverse():
@@ -198,7 +374,7 @@ def test_zero_error_tracks_the_reference_input():
 @pytest.mark.parametrize("relax", list(Relaxation))
 def test_lateral_offset_at_rest_is_infeasible_and_reported(relax):
     # aligned, 0.5 m to the side of a goal at rest: y_e can only shrink to second order
-    ctrl = FscMpcController(FscMpcSettings(relaxation=relax))
+    ctrl = FscMpcController(FscMpcSettings(relaxation=relax, state=MpcState.CARTESIAN))
     own = VehicleState(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0)
     res = ctrl.step(0.0, own, _rest(0.0), ZERO, None)
     assert Event.CONTRACTION_RELAXED in res.events
@@ -215,11 +391,18 @@ def test_absolute_input_penalty_also_converges():
     assert np.linalg.norm(out[-1][1]) < 0.05
 
 
-def test_exact_hessian_matches_finite_differences():
-    ctrl = FscMpcController()
-    pb = ctrl.problem(
-        VehicleState(0, 0.3, 2.7, 0, 0.4, 0, 0), VehicleState(0, 0, 0, 0, 0.2, 1, 0.3), ZERO
-    )
+@pytest.mark.parametrize(
+    ("state", "lead"),
+    [
+        (MpcState.CARTESIAN, VehicleState(0, 0, 0, 0, 0.2, 1, 0.3)),
+        (MpcState.POLAR, VehicleState(0, 0, 0, 0, 0.2, 0, 0)),
+        (MpcState.POLAR, VehicleState(0, 0, 0, 0, 0.2, 1, 0.3)),
+    ],
+)
+def test_exact_hessian_matches_finite_differences(state, lead):
+    ctrl = FscMpcController(FscMpcSettings(state=state))
+    pb = ctrl.problem(VehicleState(0, 0.3, 2.7, 0, 0.4, 0, 0), lead, ZERO)
+    assert pb.polar is (state is MpcState.POLAR)
     u = np.random.default_rng(3).uniform(-0.7, 0.7, 12)
     f, g, h, _, _, _, _ = derivatives(pb, u)
     assert f == pytest.approx(cost_and_z1(pb, u)[0], rel=1e-12)
@@ -237,7 +420,20 @@ def test_exact_hessian_matches_finite_differences():
             for d in np.eye(12)
         ]
     )
-    np.testing.assert_allclose(h, hn, atol=1e-6)
+    np.testing.assert_allclose(h, hn, atol=1e-6 * (1 + np.max(np.abs(h))))
+    # the constraint (6.15) c(u_0): gradient and Hessian
+
+    def c(x):
+        return _constraint(pb, cost_and_z1(pb, x)[1])
+
+    cg, ch = np.array(derivatives(pb, u)[5]), np.array(derivatives(pb, u)[6])
+    cgn = [(c(u + e * d) - c(u - e * d)) / (2 * e) for d in np.eye(12)[:2]]
+    np.testing.assert_allclose(cg, cgn, atol=1e-7)
+    chn = [
+        (np.array(derivatives(pb, u + e * d)[5]) - derivatives(pb, u - e * d)[5]) / (2 * e)
+        for d in np.eye(12)[:2]
+    ]
+    np.testing.assert_allclose(ch, chn, atol=1e-6)
 
 
 def test_qp_matches_slsqp_on_random_problems():

@@ -27,6 +27,7 @@ from uavform.scenario import (
     ControllerSpec,
     FollowerSpec,
     InitialSpec,
+    MavlinkSpec,
     Scenario,
     ScheduleSegment,
     VehicleSpec,
@@ -142,7 +143,12 @@ def _join(path: str, key: str) -> str:
 # scenario schema
 
 _SCENARIO_KEYS = {"name", "description", "duration_s", "control_period_s", "integrator_substeps"}
-_VEHICLE_KEYS = {"id", "kind", "initial", "limits", "autopilot", "schedule"}
+_VEHICLE_KEYS = {"id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink"}
+#: firmwares that fly each vehicle kind (an external ``mavlink`` vehicle)
+_KIND_FIRMWARES = {
+    VehicleKind.FIXED_WING: ("arduplane", "px4"),
+    VehicleKind.UNICYCLE: ("ardurover", "arducopter", "px4"),
+}
 _FOLLOWER_KEYS = {"leader", "follower", "setpoint", "controller", "setpoint_changes"}
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
 _TOP_KEYS = {"scenario", "vehicles", "formation"}
@@ -229,7 +235,16 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
                 initial.speed_mps,
                 f"within limits [{limits.min_speed_mps}, {limits.max_speed_mps}]",
             )
-        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched))
+        link = None
+        if "mavlink" in v:
+            link = build(MavlinkSpec, v["mavlink"], f"{path}.mavlink")
+            if link.firmware not in _KIND_FIRMWARES[kind]:
+                raise ConfigError(
+                    f"{path}.mavlink.firmware",
+                    link.firmware,
+                    f"for kind {kind.value!r}: " + " | ".join(_KIND_FIRMWARES[kind]),
+                )
+        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched, link))
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
         raise ConfigError("vehicles.id", ids, "unique vehicle ids")
@@ -335,14 +350,17 @@ def apply_override(data: dict[str, Any], parts: list[str], value: Any) -> None:
 
 
 def _list_index(node: list[Any], part: str, where: str) -> int:
-    if part.isdigit():
-        idx = int(part)
-        if idx >= len(node):
-            raise ConfigError(where, part, f"an index below {len(node)}")
-        return idx
+    """An array item by id (vehicles) / follower (formation) first, else by index."""
     for i, item in enumerate(node):
         if isinstance(item, dict) and part in (item.get("id"), item.get("follower")):
             return i
+    if part.isdigit():
+        idx = int(part)
+        if idx > len(node):
+            raise ConfigError(where, part, f"an index up to {len(node)} (= append)")
+        if idx == len(node):
+            node.append({})
+        return idx
     names = [item.get("id") or item.get("follower") for item in node if isinstance(item, dict)]
     raise ConfigError(where, part, f"an index or one of {names}")
 

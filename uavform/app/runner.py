@@ -95,7 +95,8 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None) -> 
                 append(leader_row(t, vid, veh.latest_state(), veh.command, veh.last_saturation.any))
                 continue
             st = veh.latest_state()
-            lst = vehicles[agent.leader].latest_state()
+            lveh = vehicles[agent.leader]
+            lst = lveh.reference_state() if agent.leader in scripted else lveh.latest_state()
             spec = agent.spec
             sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
             if agent.due(k):

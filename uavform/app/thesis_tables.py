@@ -25,7 +25,7 @@ import numpy as np
 from sim.vehicle import InitialState, SimVehicle
 from uavform.controllers._mpc_model import unicycle_step
 from uavform.controllers.base import Event
-from uavform.controllers.fsc_mpc import FscMpcController, FscMpcSettings
+from uavform.controllers.fsc_mpc import FscMpcController, FscMpcSettings, MpcState
 from uavform.controllers.tracking import (
     AicardiController,
     KanayamaController,
@@ -230,8 +230,12 @@ def closed_loop(
 
 def fsc_mpc_settings(max_speed_mps: float = 4.0) -> FscMpcSettings:
     """§6.5.1's FSC-MPC data (H = 6, ρ = 0.95, Q = diag(5, 5, 1), R = I, P = I, δT = 0.5 s,
-    |v| ≤ 4, |ω| ≤ 0.8); §6.5.3 case 2 uses |v| ≤ 5."""
-    return FscMpcSettings(min_speed_mps=-max_speed_mps, max_speed_mps=max_speed_mps)
+    |v| ≤ 4, |ω| ≤ 0.8); §6.5.3 case 2 uses |v| ≤ 5.  State: ``MpcState.AUTO`` — z_e (6.3)
+    while the reference moves (all of §6.5.1), z_q (6.8) while it is at rest (§6.5.2, the
+    stops of §6.5.3)."""
+    return FscMpcSettings(
+        min_speed_mps=-max_speed_mps, max_speed_mps=max_speed_mps, state=MpcState.AUTO
+    )
 
 
 def _fsc(reference: ScheduledReference, start, duration_s: float, vmax: float = 4.0) -> Run:

@@ -188,3 +188,128 @@ def error_step_hess(
         hm[4 * 5 + 4] = h_aa[m] * t * t
         out.append(tuple(hm))
     return out[0], out[1]
+
+
+def error_step_all(
+    z: tuple[float, float, float],
+    v_mps: float,
+    w_rad_s: float,
+    ref_inc: tuple[float, float, float],
+    dt_s: float,
+) -> tuple[
+    tuple[float, float, float],
+    tuple[float, ...],
+    tuple[float, ...],
+    tuple[float, ...],
+    tuple[float, ...],
+]:
+    """``error_step`` with A, B (as :func:`error_step_jac`) and the two 5×5 Hessians of
+    :func:`error_step_hess`, fused (one evaluation of the arc terms): the SQP's hot path."""
+    xe, ye, te = z
+    dxr, dyr, dtr = ref_inc
+    t = dt_s
+    a = w_rad_s * t
+    if abs(a) < _SERIES_LIMIT:
+        a2 = a * a
+        a4 = a2 * a2
+        a6 = a4 * a2
+        s = 1.0 - a2 / 6.0 + a4 / 120.0 - a6 / 5040.0
+        c = a * (0.5 - a2 / 24.0 + a4 / 720.0 - a6 / 40320.0)
+        ds = a * (-1.0 / 3.0 + a2 / 30.0 - a4 / 840.0 + a6 / 45360.0)
+        dc = 0.5 - a2 / 8.0 + a4 / 144.0 - a6 / 5760.0
+        dds = -1.0 / 3.0 + a2 / 10.0 - a4 / 168.0 + a6 / 6480.0
+        ddc = a * (-0.25 + a2 / 36.0 - a4 / 960.0 + a6 / 67200.0)
+        sa, ca = math.sin(a), math.cos(a)
+    else:
+        sa, ca = math.sin(a), math.cos(a)
+        a2 = a * a
+        a3 = a2 * a
+        s, c = sa / a, (1.0 - ca) / a
+        ds, dc = (a * ca - sa) / a2, (a * sa - 1.0 + ca) / a2
+        dds = -sa / a - 2.0 * ca / a2 + 2.0 * sa / a3
+        ddc = ca / a - 2.0 * sa / a2 + 2.0 * (1.0 - ca) / a3
+    ct, st = math.cos(te), math.sin(te)
+    drx = ct * dxr - st * dyr
+    dry = st * dxr + ct * dyr
+    vt = v_mps * t
+    wx = xe + drx - vt * s
+    wy = ye + dry - vt * c
+    xn = ca * wx + sa * wy
+    yn = -sa * wx + ca * wy
+    a13 = -ca * dry + sa * drx
+    a23 = sa * dry + ca * drx
+    A = (ca, sa, a13, -sa, ca, a23, 0.0, 0.0, 1.0)
+    b11 = -t * (ca * s + sa * c)
+    b21 = -t * (-sa * s + ca * c)
+    vt2 = vt * t
+    b12 = t * yn - vt2 * (ca * ds + sa * dc)
+    b22 = -t * xn - vt2 * (-sa * ds + ca * dc)
+    B = (b11, b12, b21, b22, 0.0, -t)
+    # second derivatives (see error_step_hess): Rot(−a) p = (ca p0 + sa p1, −sa p0 + ca p1),
+    # d Rot(−a)/da p = (−sa p0 + ca p1, −ca p0 − sa p1)
+    htt_x, htt_y = -(ca * drx + sa * dry), sa * drx - ca * dry
+    hta_x, hta_y = (sa * dry + ca * drx) * t, (ca * dry - sa * drx) * t
+    p0, p1 = -t * s, -t * c
+    q0, q1 = -t * ds, -t * dc
+    hva_x = (-sa * p0 + ca * p1 + ca * q0 + sa * q1) * t
+    hva_y = (-ca * p0 - sa * p1 - sa * q0 + ca * q1) * t
+    w0, w1 = -vt * ds, -vt * dc
+    r0, r1 = -vt * dds, -vt * ddc
+    t2 = t * t
+    haa_x = (-xn + 2.0 * (-sa * w0 + ca * w1) + ca * r0 + sa * r1) * t2
+    haa_y = (-yn + 2.0 * (-ca * w0 - sa * w1) - sa * r0 + ca * r1) * t2
+    hxa_x, hxa_y = -sa * t, -ca * t
+    hya_x, hya_y = ca * t, -sa * t
+    # fmt: off
+    hx = (0.0, 0.0, 0.0, 0.0, hxa_x,
+          0.0, 0.0, 0.0, 0.0, hya_x,
+          0.0, 0.0, htt_x, 0.0, hta_x,
+          0.0, 0.0, 0.0, 0.0, hva_x,
+          hxa_x, hya_x, hta_x, hva_x, haa_x)
+    hy = (0.0, 0.0, 0.0, 0.0, hxa_y,
+          0.0, 0.0, 0.0, 0.0, hya_y,
+          0.0, 0.0, htt_y, 0.0, hta_y,
+          0.0, 0.0, 0.0, 0.0, hva_y,
+          hxa_y, hya_y, hta_y, hva_y, haa_y)
+    # fmt: on
+    return (xn, yn, te + dtr - a), A, B, hx, hy
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def polar_output(
+    z: tuple[float, float, float], alpha_prev: float, phi_shift: float
+) -> tuple[float, float, float]:
+    """The polar coordinates (6.8) z_q = (l, φ, α) of the goal as seen in a tracking error
+    z_e = (x_e, y_e, θ_e) (6.3): l = ‖(x_e, y_e)‖, α = atan2(y_e, x_e) (the bearing of the
+    goal from the robot), φ = α − θ_e + ``phi_shift``.  α is lifted to the branch within π
+    of ``alpha_prev`` (continuity along a predicted trajectory); ``phi_shift`` (a multiple
+    of 2π) makes φ continuous likewise.  Equals (6.8) for the robot's pose in the goal frame:
+    φ = atan2(−y, −x), α = φ − θ with θ = −θ_e."""
+    xe, ye, te = z
+    al = math.atan2(ye, xe)
+    d = alpha_prev - al
+    if d > math.pi or d < -math.pi:
+        al += _TWO_PI * round(d / _TWO_PI)
+    return math.hypot(xe, ye), al - te + phi_shift, al
+
+
+def polar_output_derivs(
+    z: tuple[float, float, float], alpha_prev: float, phi_shift: float, min_range_m: float
+) -> tuple[tuple[float, float, float], tuple[float, ...], tuple[float, float, float]]:
+    """:func:`polar_output` with its Jacobian J = ∂(l, φ, α)/∂z_e (row-major 3×3) and the
+    x_e-y_e blocks of the Hessians, (∂²l: h_xx, h_xy, h_yy) and (∂²α = ∂²φ: g_xx, g_xy, g_yy)
+    packed as (l_xx, l_xy, l_yy) / (a_xx, a_xy, a_yy) in the second and third returns.
+
+    l is floored at ``min_range_m`` in the derivatives ((6.9) is undefined at l = 0)."""
+    xe, ye, _ = z
+    y = polar_output(z, alpha_prev, phi_shift)
+    l2 = max(xe * xe + ye * ye, min_range_m * min_range_m)
+    ln = math.sqrt(l2)
+    il, il2 = 1.0 / ln, 1.0 / l2
+    il3, il4 = il * il2, il2 * il2
+    jac = (xe * il, ye * il, 0.0, -ye * il2, xe * il2, -1.0, -ye * il2, xe * il2, 0.0)
+    hl = (ye * ye * il3, -xe * ye * il3, xe * xe * il3)
+    ha = (2.0 * xe * ye * il4, (ye * ye - xe * xe) * il4, -2.0 * xe * ye * il4)
+    return y, jac, (*hl, *ha)

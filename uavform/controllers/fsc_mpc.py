@@ -5,15 +5,23 @@ At each sample t_k the controller solves
     min_u  J_H = Σ_{i=1..H} ‖z(k+i)‖²_Q + ‖u(k+i−1)‖²_R                (6.13)-(6.14)
     s.t.   z(k+1) = f(z(k), u(k)),  u ∈ U,  ‖z(k+1)‖_P ≤ ρ ‖z(k)‖_P       (6.15)
 
-with z the tracking error (6.3) of the robot with respect to the (virtual) reference
-robot, and applies u*(1; k).  One formulation does tracking, point stabilization (a
-reference at rest) and both at once (a reference that stops and reverses).
+and applies u*(1; k).  The state z (``FscMpcSettings.state``, :class:`MpcState`) is the
+tracking error z_e (6.3) of the robot with respect to the (virtual) reference robot for
+tracking, or its polar coordinates z_q = [l, φ, α] (6.8) for point stabilization (§6.3:
+"systems like (6.4) and (6.9)"): with z_e a lateral offset beside a goal at rest can never
+be contracted (docs/thesis_tables.md), with z_q it can.  ``AUTO`` uses z_q while the
+reference is at rest and z_e while it moves, so one controller does tracking, point
+stabilization and both at once (a reference that stops and reverses, §6.5.3); it is the
+default (with a moving reference it is ``CARTESIAN``, the previous behaviour).
 
 Reconstruction choices (see docs/thesis_tables.md):
 
 * Prediction model f: the exact ZOH discretization of the error kinematics (6.4) —
   both robots move on arcs over δT (:mod:`._mpc_model`); the reference keeps its current
-  [v_r, ω_r] over the horizon (the controller knows nothing of its future inputs).
+  [v_r, ω_r] over the horizon (the controller knows nothing of its future inputs).  z_q
+  is an output map of the predicted z_e (exact (6.9) under ZOH), α and φ lifted
+  continuously along the horizon; at t_k they are (6.8) as printed, wrapped to (−π, π].
+  Within ``polar_min_range_m`` of the goal z_e is used ((6.9) is singular at l = 0).
 * The input penalty ‖u‖_R: (6.14) penalizes the input of the error system, which for
   (6.6) is u_e = [−v + v_r cos θ_e, ω_r − ω] (6.5) — ``InputPenalty.ERROR`` (default);
   ``InputPenalty.ABSOLUTE`` penalizes [v, ω] itself.  They coincide for stabilization.
@@ -51,14 +59,22 @@ from uavform.controllers._mpc_sqp import (
     Problem,
     Solution,
     SolveStatus,
+    _with_kappa,
+    constraint_grad,
     cost_and_z1,
+    derivatives,
+    first_state,
     min_first_state,
-    residual_jacobian,
     solve,
 )
 from uavform.controllers._mpc_sqp import constraint as _constraint
 from uavform.controllers.base import ControllerStep, Event, OutputKind, VelocityInput
-from uavform.controllers.tracking import tracking_error, virtual_reference
+from uavform.controllers.tracking import (
+    polar_coordinates,
+    relative_pose,
+    tracking_error,
+    virtual_reference,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import LeaderFrameOffset, VehicleState
 
@@ -67,6 +83,7 @@ __all__ = [
     "FscMpcMemory",
     "FscMpcSettings",
     "InputPenalty",
+    "MpcState",
     "Relaxation",
     "SolveStatus",
     "diag",
@@ -95,6 +112,18 @@ class Relaxation(Enum):
     BEST_CONTRACTION = "best_contraction"
 
 
+class MpcState(Enum):
+    """Which state z the cost (6.13) and the contraction (6.15) are written in."""
+
+    # the tracking error z_e (6.3) — tracking (§6.5.1); cannot stabilize at a goal at rest
+    CARTESIAN = "cartesian"
+    # the polar coordinates z_q = [l, φ, α] (6.8) of the goal — point stabilization (§6.5.2)
+    POLAR = "polar"
+    # z_q while the reference is at rest, z_e while it moves (§6.5.3: tracking and
+    # stabilization at once); z_e within ``polar_min_range_m`` of the goal
+    AUTO = "auto"
+
+
 class InputPenalty(Enum):
     """Which input (6.14)'s ‖u‖²_R penalizes."""
 
@@ -102,7 +131,7 @@ class InputPenalty(Enum):
     ABSOLUTE = "absolute"  # [v, ω]
 
 
-def _spd(name: str, m: Matrix, n: int) -> np.ndarray:
+def _spd(name: str, m: Matrix, n: int, semi: bool = False) -> np.ndarray:
     try:
         a = np.array(m, dtype=float)
     except (TypeError, ValueError):
@@ -111,7 +140,13 @@ def _spd(name: str, m: Matrix, n: int) -> np.ndarray:
         raise InvalidValueError(name, m, f"a finite {n}×{n} matrix")
     if not np.allclose(a, a.T, rtol=0.0, atol=1e-12 * (1.0 + float(np.max(np.abs(a))))):
         raise InvalidValueError(name, m, "a symmetric matrix")
-    if float(np.min(np.linalg.eigvalsh(a))) <= 0.0:
+    ev = np.linalg.eigvalsh(a)
+    if semi:
+        if float(ev[0]) < -1e-12 * (1.0 + float(ev[-1])) or float(ev[-1]) <= 0.0:
+            raise InvalidValueError(
+                name, m, "a positive-semidefinite, non-zero matrix (eigenvalues >= 0)"
+            )
+    elif float(ev[0]) <= 0.0:
         raise InvalidValueError(name, m, "a positive-definite matrix (all eigenvalues > 0)")
     return a
 
@@ -135,6 +170,14 @@ class FscMpcSettings:
     contraction_abs_tol: float = 1e-6  # ε of ‖z⁺‖² ≤ ρ²‖z‖² + ε²
     max_iterations: int = 30  # SQP iterations per solve
     tolerance: float = 1e-8  # SQP step tolerance (relative, ∞-norm)
+    state: MpcState = MpcState.AUTO
+    # z_e instead of z_q within this distance of the goal (z_q is singular at l = 0)
+    polar_min_range_m: float = 1e-3
+    # the reference counts as at rest (AUTO) when |v_r| and |ω_r| are at most these
+    rest_speed_mps: float = 1e-9
+    rest_turn_rate_rad_s: float = 1e-9
+    # SQP iterations when (6.15) is infeasible (u_0 is then fixed; only the tail moves)
+    max_relaxed_iterations: int = 6
     _mats: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
@@ -148,7 +191,8 @@ class FscMpcSettings:
             raise InvalidValueError("rho", self.rho, "within (0, 1)")
         q = _spd("q", self.q, 3)
         r = _spd("r", self.r, 2)
-        p = _spd("p", self.p, 3)
+        # the thesis asks P > 0; §7.3.2 uses P = diag(1, 1, 0), so P ⪰ 0 (non-zero) is allowed
+        p = _spd("p", self.p, 3, semi=True)
         for lo_name, hi_name in (
             ("min_speed_mps", "max_speed_mps"),
             ("min_turn_rate_rad_s", "max_turn_rate_rad_s"),
@@ -173,6 +217,16 @@ class FscMpcSettings:
             raise InvalidValueError("max_iterations", self.max_iterations, "an integer >= 1")
         if not (math.isfinite(self.tolerance) and self.tolerance > 0.0):
             raise InvalidValueError("tolerance", self.tolerance, "> 0")
+        if not isinstance(self.state, MpcState):
+            raise InvalidValueError("state", self.state, f"one of {[m.value for m in MpcState]}")
+        for name in ("polar_min_range_m", "rest_speed_mps", "rest_turn_rate_rad_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
+                raise InvalidValueError(name, v, "a finite number >= 0")
+        if not (isinstance(self.max_relaxed_iterations, int) and self.max_relaxed_iterations >= 1):
+            raise InvalidValueError(
+                "max_relaxed_iterations", self.max_relaxed_iterations, "an integer >= 1"
+            )
         lq = np.linalg.cholesky(q).T
         lr = np.linalg.cholesky(r).T
         h = self.horizon
@@ -208,6 +262,17 @@ class FscMpcController:
         """Step 0: u(i; 0) = 0."""
         return FscMpcMemory((0.0,) * (2 * self.settings.horizon))
 
+    def uses_polar(self, z_e: tuple[float, float, float], vr: float, wr: float) -> bool:
+        """Whether this sample's (6.15) is written in z_q (6.8) rather than z_e (6.3)."""
+        g = self.settings
+        if g.state is MpcState.CARTESIAN:
+            return False
+        if math.hypot(z_e[0], z_e[1]) <= g.polar_min_range_m:
+            return False
+        if g.state is MpcState.POLAR:
+            return True
+        return abs(vr) <= g.rest_speed_mps and abs(wr) <= g.rest_turn_rate_rad_s
+
     def problem(
         self, own: VehicleState, leader: VehicleState, setpoint: LeaderFrameOffset
     ) -> Problem:
@@ -215,14 +280,42 @@ class FscMpcController:
         g = self.settings
         lq, lr, p, lo, hi = g._mats
         ref, vr, wr = virtual_reference(leader, setpoint)
-        z0 = tracking_error(ref, (own.north_m, own.east_m, own.heading_rad))
+        pose = (own.north_m, own.east_m, own.heading_rad)
+        z0 = tracking_error(ref, pose)
         inc = reference_increment(
             leader.speed_mps, leader.turn_rate_rad_s, setpoint.forward_m, setpoint.right_m, g.dt_s
         )
-        zv = np.array(z0)
-        kappa = g.rho**2 * float(zv @ p @ zv) + g.contraction_abs_tol**2
+        polar = self.uses_polar(z0, vr, wr)
+        if polar:
+            # (6.8) as printed, of the robot's pose in the goal frame: φ = atan2(−y, −x) and
+            # α = φ − θ, both in (−π, π]; φ = α − θ_e + shift along the prediction
+            _, phi, alpha = polar_coordinates(relative_pose(ref, pose))
+            shift = phi - alpha + z0[2]
+            y0 = (math.hypot(z0[0], z0[1]), phi, alpha)
+        else:
+            alpha = shift = 0.0
+            y0 = z0
+        yv = np.array(y0)
+        kappa = g.rho**2 * float(yv @ p @ yv) + g.contraction_abs_tol**2
         err = g.input_penalty is InputPenalty.ERROR
-        return Problem(z0, (inc,) * g.horizon, vr, wr, err, g.dt_s, lq, lr, p, lo, hi, kappa)
+        return Problem(
+            z0,
+            (inc,) * g.horizon,
+            vr,
+            wr,
+            err,
+            g.dt_s,
+            lq,
+            lr,
+            p,
+            lo,
+            hi,
+            kappa,
+            polar,
+            alpha,
+            shift,
+            min(g.polar_min_range_m, 1e-6) if g.polar_min_range_m > 0 else 1e-9,
+        )
 
     def step(
         self,
@@ -241,6 +334,7 @@ class FscMpcController:
             g.max_iterations,
             g.tolerance,
             drop_when_infeasible=g.relaxation is Relaxation.DROP,
+            max_relaxed_iter=g.max_relaxed_iterations,
         )
         return self._result(pb, sol)
 
@@ -264,13 +358,11 @@ class FscMpcController:
             u[0], u[1] = v, w
         if sol.status is SolveStatus.RELAXED:
             events.add(Event.CONTRACTION_RELAXED)
-        _, _, p, lo, hi = g._mats
-        u = np.clip(u, lo, hi)
-        _, z1 = cost_and_z1(pb, u)
-        z0 = np.array(pb.z0)
-        n0 = math.sqrt(float(z0 @ p @ z0))
+        _, _, _, lo, hi = g._mats
+        ul = np.clip(u, lo, hi).tolist()
+        z1 = sol.z1 if ul == sol.u.tolist() else first_state(pb, ul[0], ul[1])
+        n0 = math.sqrt(max(_constraint(pb, pb.output(pb.z0)) + pb.kappa, 0.0))
         n1 = math.sqrt(max(_constraint(pb, z1) + pb.kappa, 0.0))
-        shifted = np.concatenate((u[2:], u[-2:]))
         info = {
             "status": float(sol.status.value),
             "cost": float(sol.cost),
@@ -283,11 +375,13 @@ class FscMpcController:
             "x_e_m": pb.z0[0],
             "y_e_m": pb.z0[1],
             "theta_e_rad": pb.z0[2],
+            "polar": float(pb.polar),
         }
-        plan = tuple((float(u[2 * i]), float(u[2 * i + 1])) for i in range(1, g.horizon))
+        plan = tuple((ul[2 * i], ul[2 * i + 1]) for i in range(1, g.horizon))
+        shifted = tuple(ul[2:] + ul[-2:])
         return ControllerStep(
             VelocityInput(float(u[0]), float(u[1])),
-            FscMpcMemory(tuple(shifted.tolist())),
+            FscMpcMemory(shifted),
             frozenset(events),
             info,
             plan,
@@ -312,22 +406,20 @@ def reference_solve(pb: Problem, u_start: np.ndarray, ftol: float = 1e-13) -> So
             kappa = m
             lo, hi = lo.copy(), hi.copy()
             lo[:2] = hi[:2] = u0[:2]
-    from uavform.controllers._mpc_sqp import _with_kappa
-
     pk = _with_kappa(pb, kappa)
 
     def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
-        r, jac, _, _ = residual_jacobian(pk, u)
-        return float(r @ r), 2.0 * (jac.T @ r)
+        f, grad, *_ = derivatives(pk, u)
+        return f, grad
 
     def cfun(u: np.ndarray) -> float:
         _, z = cost_and_z1(pk, u)
         return -_constraint(pk, z)
 
     def cjac(u: np.ndarray) -> np.ndarray:
-        _, _, z1a, b0 = residual_jacobian(pk, u)
+        _, cv, cw, _ = constraint_grad(pk, float(u[0]), float(u[1]))
         gr = np.zeros(u.size)
-        gr[:2] = -2.0 * (b0.T @ (pk.p @ z1a))
+        gr[0], gr[1] = -cv, -cw
         return gr
 
     res = minimize(
