@@ -11,9 +11,19 @@ import threading
 import time
 from dataclasses import dataclass
 
-from sim.sitl.config import Firmware, GeoPoint, SitlConfig
+from sim.sitl.config import Firmware, GeoPoint, PlantParams, SitlConfig
+from sim.sitl.firmware import (
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    Command,
+    PlaneEmulator,
+)
 from sim.sitl.server import SitlServer
+from sim.vehicle import InitialState
 from uavform.errors import InvalidValueError
+from uavform.models import HoldingParams
+from uavform.types import VehicleLimits
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +46,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--airborne", action="store_true", help="start armed and flying in GUIDED")
     parser.add_argument("--duration", default=None, help="stop after this many seconds")
     parser.add_argument("--quiet", action="store_true", help="no status line")
+    parser.add_argument(
+        "--initial",
+        default=None,
+        help="N,E,ALT,HEADING,SPEED[,TURN]: initial state (m about home, m above home, rad, "
+        "m/s, rad/s; the same for every vehicle of --count)",
+    )
+    parser.add_argument(
+        "--limits",
+        default=None,
+        help="MINV,MAXV,MAXW[,CLIMB,SINK]: speed (plane: airspeed) limits m/s, |turn rate| "
+        "rad/s, climb/sink m/s",
+    )
+    parser.add_argument(
+        "--time-constants",
+        default=None,
+        help="TV,TW,THA,THB: autopilot time constants (4.3), s (the ideal model's speed and "
+        "turn channels; the altitude channel of both models)",
+    )
+    parser.add_argument(
+        "--roll-limit-deg", default=None, help="plane bank limit LIM_ROLL, degrees (default 45)"
+    )
+    parser.add_argument(
+        "--hold-initial",
+        action="store_true",
+        help="with --airborne: start holding the initial heading, speed and altitude (as if a "
+        "GCS had sent GUIDED_CHANGE_HEADING/SPEED/ALTITUDE at t = 0) instead of loitering",
+    )
+    parser.add_argument(
+        "--control-stdin",
+        action="store_true",
+        help="start the vehicles when a line 'start' arrives on stdin; stop on 'stop' or when "
+        "stdin closes (the parent process went away)",
+    )
 
 
 @dataclass(frozen=True)
@@ -43,6 +86,8 @@ class _Opts:
     configs: list[SitlConfig]
     duration_s: float | None
     quiet: bool
+    hold_initial: bool = False
+    control_stdin: bool = False
 
 
 def _num(name: str, text: str, allowed: str, *, integer: bool = False) -> float:
@@ -53,6 +98,51 @@ def _num(name: str, text: str, allowed: str, *, integer: bool = False) -> float:
     if not math.isfinite(v):
         raise InvalidValueError(name, text, allowed)
     return v
+
+
+def _tuple(name: str, text: str | None, n_min: int, n_max: int, allowed: str) -> list[float] | None:
+    if text is None:
+        return None
+    parts = str(text).split(",")
+    if not n_min <= len(parts) <= n_max:
+        raise InvalidValueError(name, text, allowed)
+    try:
+        return [_num(name, p, allowed) for p in parts]
+    except InvalidValueError:
+        raise InvalidValueError(name, text, allowed) from None
+
+
+def _physical(name: str, text: str, allowed: str, cls: type, values: list[float]):
+    try:
+        return cls(*values)
+    except InvalidValueError as exc:
+        raise InvalidValueError(name, text, f"{allowed} ({exc.field}: {exc.allowed})") from None
+
+
+def _parse_physical(args: argparse.Namespace):
+    """(initial, limits, params, plant) from --initial, --limits, --time-constants,
+    --roll-limit-deg (None where not given)."""
+    initial = limits = params = plant = None
+    allowed = "N,E,ALT,HEADING,SPEED[,TURN] numbers (m, m, m, rad, m/s, rad/s)"
+    vals = _tuple("--initial", getattr(args, "initial", None), 5, 6, allowed)
+    if vals is not None:
+        initial = _physical("--initial", args.initial, allowed, InitialState, vals)
+    allowed = "MINV,MAXV,MAXW[,CLIMB,SINK] numbers, MAXV > MINV, the others > 0"
+    vals = _tuple("--limits", getattr(args, "limits", None), 3, 5, allowed)
+    if vals is not None:
+        limits = _physical("--limits", args.limits, allowed, VehicleLimits, vals)
+    allowed = "TV,TW,THA,THB seconds >= 0 (THA, THB both > 0 or both 0)"
+    vals = _tuple("--time-constants", getattr(args, "time_constants", None), 4, 4, allowed)
+    if vals is not None:
+        params = _physical("--time-constants", args.time_constants, allowed, HoldingParams, vals)
+    text = getattr(args, "roll_limit_deg", None)
+    if text is not None:
+        allowed = "a bank limit in (0, 80) degrees"
+        deg = _num("--roll-limit-deg", text, allowed)
+        if not 0.0 < deg < 80.0:
+            raise InvalidValueError("--roll-limit-deg", text, allowed)
+        plant = PlantParams(roll_limit_rad=math.radians(deg))
+    return initial, limits, params, plant
 
 
 def _parse(args: argparse.Namespace) -> _Opts:
@@ -114,14 +204,20 @@ def _parse(args: argparse.Namespace) -> _Opts:
             raise InvalidValueError(
                 "--signing-key", args.signing_key, "a file of exactly 32 bytes (or 64 hex digits)"
             )
+    initial, limits, params, plant = _parse_physical(args)
+    hold_initial = bool(getattr(args, "hold_initial", False))
+    if hold_initial and firmware is not Firmware.ARDUPLANE:
+        raise InvalidValueError("--hold-initial", "set", "only with --firmware arduplane")
+    if hold_initial and not (args.airborne and initial is not None):
+        raise InvalidValueError("--hold-initial", "set", "only with --airborne and --initial")
     configs = []
     for i in range(count):
         tlog = args.tlog
         if tlog is not None and count > 1:
             stem, dot, ext = tlog.rpartition(".")
             tlog = f"{stem}-{sysid + i}.{ext}" if dot else f"{tlog}-{sysid + i}"
-        configs.append(
-            SitlConfig(
+        try:  # cross-field checks (e.g. the initial speed within the airspeed limits)
+            cfg = SitlConfig(
                 model=args.model,
                 firmware=firmware,
                 home=home,
@@ -133,9 +229,22 @@ def _parse(args: argparse.Namespace) -> _Opts:
                 tlog_path=tlog,
                 prearm_s=prearm,
                 start_airborne_guided=bool(args.airborne),
+                initial=initial,
+                limits=limits,
+                params=params,
+                plant=plant,
             )
-        )
-    return _Opts(configs, duration, bool(args.quiet))
+        except InvalidValueError as exc:
+            name = "--initial" if exc.field.startswith("initial") else f"--{exc.field}"
+            raise InvalidValueError(name, exc.value, exc.allowed) from None
+        configs.append(cfg)
+    return _Opts(
+        configs,
+        duration,
+        bool(args.quiet),
+        hold_initial,
+        bool(getattr(args, "control_stdin", False)),
+    )
 
 
 def _status(server: SitlServer) -> str:
@@ -156,6 +265,50 @@ def _status(server: SitlServer) -> str:
     return head
 
 
+def _wait_start_line(stop: threading.Event) -> bool:
+    """--control-stdin: announce 'ready' on stdout, then True once a line 'start' arrives
+    on stdin; False on EOF or 'stop'."""
+    print("uavform sitl: ready", flush=True)
+    for line in sys.stdin:
+        word = line.strip().lower()
+        if word == "start":
+            return True
+        if word == "stop":
+            break
+    stop.set()
+    return False
+
+
+def _watch_stdin(stop: threading.Event) -> None:
+    """--control-stdin: stop on a line 'stop' or when stdin closes (the parent is gone)."""
+    for line in sys.stdin:
+        if line.strip().lower() == "stop":
+            break
+    stop.set()
+
+
+def _hold_initial(server: SitlServer) -> None:
+    """--hold-initial: give every airborne plane the targets a GCS would send right after
+    GUIDED is confirmed (GUIDED_CHANGE_HEADING to the initial heading with a 2 m/s²
+    lateral-acceleration limit, GUIDED_CHANGE_SPEED and _ALTITUDE to the initial values), through
+    the emulator's own command handler, at t = 0 — so the plane flies straight at its initial
+    state until its client takes over instead of loitering."""
+    # private access within sim.sitl: the emulators exist only once the server started
+    with server._lock:
+        for v in server._vehicles:
+            emu, init = v.emu, v.cfg.initial
+            if not isinstance(emu, PlaneEmulator) or init is None:
+                continue
+            hdg_deg = math.degrees(init.heading_rad) % 360.0
+            hdg_deg = 0.0 if hdg_deg >= 360.0 else hdg_deg
+            for c in (
+                Command(MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1.0, hdg_deg, 2.0, 0.0, 0, 0, 0.0),
+                Command(MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0.0, init.speed_mps, 0.0, 0.0, 0, 0, 0.0),
+                Command(MAV_CMD_GUIDED_CHANGE_ALTITUDE, 3, 0.0, 0.0, 0.0, 0.0, 0, 0, init.alt_m),
+            ):
+                emu.handle_command(c)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the vehicles; 0 on a clean stop, 2 on bad arguments (one line on stderr)."""
     try:
@@ -163,6 +316,9 @@ def run(args: argparse.Namespace) -> int:
     except InvalidValueError as exc:
         print(f"uavform sitl: {exc}", file=sys.stderr)
         return 2
+    stop = threading.Event()
+    if opts.control_stdin and not _wait_start_line(stop):
+        return 0  # stdin closed (or 'stop') before 'start': nothing was started
     server = SitlServer(opts.configs)
     try:
         server.start()
@@ -173,7 +329,10 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    stop = threading.Event()
+    if opts.hold_initial:
+        _hold_initial(server)
+    if opts.control_stdin:
+        threading.Thread(target=_watch_stdin, args=(stop,), name="stdin", daemon=True).start()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())

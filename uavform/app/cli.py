@@ -1,6 +1,7 @@
 """The ``uavform`` command line.
 
     uavform simulate CONFIG [--out DIR] [--set KEY=VALUE ...] [--no-plots] [--quiet]
+    uavform simulate CONFIG --via mavlink [--speedup X] [--realistic|--ideal] [--home L,L,A]
     uavform simulate --list
     uavform sitl ...                 (MAVLink SITL vehicles; see ``uavform sitl --help``)
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
@@ -74,6 +75,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise InvalidValueError("CONFIG", None, "a scenario file or bundled name (see --list)")
     if args.via != "lockstep":
         return _simulate_via_mavlink(args)
+    for opt, given in (("--speedup", args.speedup is not None), ("--home", args.home is not None)):
+        if given:
+            raise InvalidValueError(opt, "set", "only with --via mavlink")
     from uavform.app.outputs import write_all
     from uavform.app.runner import run
 
@@ -132,6 +136,21 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("lockstep", "mavlink"),
         help="lockstep: in-process; mavlink: each vehicle a SITL process over MAVLink",
     )
+    m = s.add_argument_group("--via mavlink (docs/mavlink.md)")
+    m.add_argument(
+        "--speedup", default=None, help="real-time factor of the SITL vehicles and the agent loop"
+    )
+    plant = m.add_mutually_exclusive_group()
+    plant.add_argument(
+        "--realistic",
+        dest="ideal",
+        action="store_false",
+        help="ArduPlane-like plant: dead time, lightly damped roll mode, TECS (default)",
+    )
+    plant.add_argument(
+        "--ideal", dest="ideal", action="store_true", help="the holding model (4.3) exactly"
+    )
+    m.add_argument("--home", default=None, help="LAT,LON,ALT of the local frame's origin")
     s.set_defaults(func=_cmd_simulate)
 
     try:
