@@ -5,7 +5,9 @@ channel is a *rate*, the turn channel a turn rate.  The autopilot answers hold c
 with the lags of (4.3).  The mapping (docs/hold_mapping.md):
 
     V_ref ← clip(V_ref + V̇_k·δT, V_min, V_max)               dynamic-extension integrator,
-                                                              clamped: no wind-up
+                                                              clamped: no wind-up (V̇_k
+                                                              first clipped to the rates the
+                                                              autopilot can fly, if set)
     V_c   = clip(V_ref + τ̂_v·V̇_k + k_v·(V_ref - V), V_min, V_max)   lead for τ_v
     ω_d   = clip(ω_k, ±ω_max)
     ω_c   = clip(ω_d + τ̂_ω·ω̇_d + k_ω·(ω_d - ω), ±ω_max)      lead for τ_ω (ω̇_d: filtered
@@ -44,6 +46,10 @@ class HoldMappingSettings:
     speed_ref_bleed_s: float = 0.0  # 0 = off
     #: assumed autopilot dead time d̂ to compensate by prediction (uavform.prediction); 0 = off
     dead_time_s: float = 0.0
+    #: the speed rates the autopilot can fly (ArduPlane TECS ≈ +1.2 / -0.8 m/s²): V̇_k is
+    #: clipped to them before integration, so V_ref never runs ahead of the vehicle; 0 = off
+    max_accel_mps2: float = 0.0
+    max_decel_mps2: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -55,6 +61,8 @@ class HoldMappingSettings:
             "turn_filter_s",
             "speed_ref_bleed_s",
             "dead_time_s",
+            "max_accel_mps2",
+            "max_decel_mps2",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
@@ -109,6 +117,11 @@ class HoldMapper:
             return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(vc, wc), sat
         st = self.settings
         a = output.speed_rate_mps2
+        if st.max_accel_mps2 > 0.0 and a > st.max_accel_mps2:
+            a = st.max_accel_mps2
+        if st.max_decel_mps2 > 0.0 and a < -st.max_decel_mps2:
+            a = -st.max_decel_mps2
+        rate_clipped = a != output.speed_rate_mps2
         ref = memory.speed_ref_mps + a * self.dt_s
         if st.speed_ref_bleed_s > 0.0:
             ref += (own.speed_mps - ref) * min(1.0, self.dt_s / st.speed_ref_bleed_s)
@@ -124,5 +137,7 @@ class HoldMapper:
         wdot = memory.turn_des_rate_rad_s2 + f * (raw_rate - memory.turn_des_rate_rad_s2)
         w_want = wd + st.tau_turn_s * wdot + st.turn_rate_gain * (wd - own.turn_rate_rad_s)
         wc = _clip(w_want, -wmax, wmax)
-        sat = Saturation.of(ref_c != ref or vc != v_want, wd != w_raw or wc != w_want)
+        sat = Saturation.of(
+            rate_clipped or ref_c != ref or vc != v_want, wd != w_raw or wc != w_want
+        )
         return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(ref_c, wd, wdot), sat

@@ -58,3 +58,17 @@ def test_settings_validation():
         HoldMappingSettings(tau_speed_s=-1.0)
     with pytest.raises(InvalidValueError, match="dt_s"):
         HoldMapper(LIM, math.nan)
+
+
+def test_speed_rate_limits_keep_the_integrator_with_the_vehicle():
+    """An autopilot that can only accelerate at +1.2 / -0.8 m/s² (ArduPlane TECS): the
+    demanded V̇ is clipped before integration, and that is reported as saturation."""
+    st = HoldMappingSettings(max_accel_mps2=1.2, max_decel_mps2=0.8)
+    m = HoldMapper(LIM, 0.1, st)
+    mem = m.reset(state())
+    cmd, mem, sat = m.map(ExtendedInput(5.0, 0.0), state(), 100.0, mem)
+    assert mem.speed_ref_mps == pytest.approx(20.12) and cmd.speed_mps == pytest.approx(20.12)
+    cmd, mem, sat = m.map(ExtendedInput(-5.0, 0.0), state(), 100.0, mem)
+    assert mem.speed_ref_mps == pytest.approx(20.04)
+    cmd, mem, _ = m.map(ExtendedInput(0.5, 0.0), state(), 100.0, mem)
+    assert mem.speed_ref_mps == pytest.approx(20.09)  # within the limits: untouched
