@@ -179,7 +179,11 @@ class FollowerAgent:
         # dead-time compensation: the commands sent within the assumed dead time
         hold = spec.controller.hold
         n_delay = round(hold.dead_time_s / spec.controller.period_s)
-        self.in_flight: deque[HoldCommand] | None = deque(maxlen=n_delay) if n_delay else None
+        # (before the first command, assume the vehicle holds what it is doing)
+        hold_now = HoldCommand(own.speed_mps, own.turn_rate_rad_s, own.alt_m)
+        self.in_flight: deque[HoldCommand] | None = (
+            deque([hold_now] * n_delay, maxlen=n_delay) if n_delay else None
+        )
         self.predictor = (
             predictor_model(hold.tau_speed_s, hold.tau_turn_s, spec.controller.period_s)
             if n_delay
@@ -213,11 +217,6 @@ class FollowerAgent:
         in_flight = self.in_flight
         st_ctrl, t_ctrl = st, t
         if in_flight is not None:  # evaluate the law where the next command takes effect
-            if len(in_flight) < (in_flight.maxlen or 0):
-                in_flight.extendleft(
-                    [HoldCommand(st.speed_mps, st.turn_rate_rad_s, st.alt_m)]
-                    * ((in_flight.maxlen or 0) - len(in_flight))
-                )
             st_ctrl = predict_own(st, in_flight, self.spec.controller.period_s, self.predictor)
             t_ctrl = t + (st_ctrl.t_s - st.t_s)
             if self.leader_kind is not Pose:
