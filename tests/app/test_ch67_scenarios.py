@@ -30,9 +30,9 @@ CW = COL["cmd_turn_rate_rad_s"]
 U1, U2, SAT = COL["u1"], COL["u2"], COL["saturated"]
 
 FORMATION_AT_REST_XFAIL = (
-    "while the leader is at rest the FSC-MPC followers do not settle at their slots "
-    "(stabilization at a reference at rest; the followers of followers chase their "
-    "leaders' manoeuvres with the leader's input held over the horizon): docs/chapter7.md"
+    "during the leader's 4.5 s stops robot 2 reaches its slot's position but not its heading "
+    "within 0.02 rad: it settles in z_q (6.8) and then, seeing the leader's next manoeuvre in "
+    "the plan H·δT = 2 s ahead, pre-turns for it (docs/chapter7.md)"
 )
 
 # the thesis' input bounds per follower (|v| ≤, |ω| ≤); None: unbounded baseline
@@ -336,6 +336,14 @@ def test_732_three_robots_keep_the_formation_through_the_manoeuvre():
     assert res.summary()["formation_levels"] == {"r1": 1, "r2": 2, "r3": 3}
 
 
+def test_732_robot_2_reaches_its_slot_position_while_the_leader_is_stopped():
+    res = _run("ch7_obstacle3")
+    # leader at rest on [25.5, 30.5) and [35.5, 40): 2 s before it drives on (before the
+    # move enters the H = 4 horizon) robot 2 is at its slot within 0.01 m
+    for t in (28.5, 38.0):
+        _assert_at_setpoint(res, "r1", "r2", t, -5.0, 2.0, tol=0.01, heading_tol=None)
+
+
 @pytest.mark.xfail(strict=False, reason=FORMATION_AT_REST_XFAIL)
 def test_732_followers_settle_while_the_leader_is_stopped():
     res = _run("ch7_obstacle3")
@@ -364,28 +372,21 @@ FIVE = (
 )
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known limitation: in the 5-robot §7.3.2 run the level-2/4 followers r4, r5 do not "
-    "all reach their slots within 90 s (FSC-MPC holds the leader's current input over the "
-    "horizon instead of its transmitted plan, §7.2 Step 1; see docs/chapter7.md)",
-)
 def test_733_five_robots_reach_their_slots_once_the_leader_drives_on():
-    # robot 5 (level 4) follows robot 3's large excursions and needs ~10 s beyond the
-    # thesis' 60 s to reach its slot (docs/chapter7.md)
+    # the leader drives on at [1, 0] from 50 s; robot 5 (level 4) follows robot 3's large
+    # excursions and needs ~10 s beyond the thesis' 60 s to reach its slot (docs/chapter7.md)
     res = _run("ch7_obstacle5", "scenario.duration_s=90")
-    for leader, follower, fwd, right in FIVE:
-        _assert_at_setpoint(res, leader, follower, 90.0, fwd, right, tol=0.05, heading_tol=None)
     for leader, follower, fwd, right in FIVE[:2] + FIVE[3:]:
-        _assert_at_setpoint(res, leader, follower, 90.0, fwd, right)
+        _assert_at_setpoint(res, leader, follower, 60.0, fwd, right)
+    for t in (75.0, 90.0):
+        for leader, follower, fwd, right in FIVE:
+            _assert_at_setpoint(res, leader, follower, t, fwd, right, tol=0.01, heading_tol=0.01)
+    # none of them ends up tracking backwards (θ_e = π is invariant under (6.15) with
+    # P = diag(1, 1, 0)): all drive forward with the leader
+    for vid in ("r2", "r3", "r4", "r5"):
+        assert _rows(res, vid)[-1][CV] == pytest.approx(1.0, abs=1e-3)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="with P = diag(1, 1, 0) (6.15) ignores the heading: robot 5 can stay in a "
-    "±0.12 rad / ω = ±0.5 rad/s limit cycle around its slot, depending on FSC-MPC solver "
-    "details (docs/chapter7.md)",
-)
 def test_733_robot_5_aligns_with_its_leader():
     res = _run("ch7_obstacle5", "scenario.duration_s=90")
     _assert_at_setpoint(res, "r3", "r5", 90.0, -5.0, 2.0)

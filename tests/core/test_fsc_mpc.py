@@ -10,6 +10,7 @@ import pytest
 from scipy.optimize import minimize
 
 from uavform.controllers._mpc_model import (
+    error_step,
     error_step_all,
     error_step_hess,
     error_step_jac,
@@ -27,7 +28,7 @@ from uavform.controllers._mpc_sqp import (
     min_first_state,
     qp_box_one_row,
 )
-from uavform.controllers.base import Event, OutputKind
+from uavform.controllers.base import Event, LeaderPlan, OutputKind
 from uavform.controllers.fsc_mpc import (
     FscMpcController,
     FscMpcMemory,
@@ -39,7 +40,12 @@ from uavform.controllers.fsc_mpc import (
     diag,
     reference_solve,
 )
-from uavform.controllers.tracking import polar_coordinates, relative_pose, tracking_error
+from uavform.controllers.tracking import (
+    polar_coordinates,
+    relative_pose,
+    tracking_error,
+    virtual_reference,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import LeaderFrameOffset, VehicleState
 
@@ -468,3 +474,125 @@ def test_qp_matches_slsqp_on_random_problems():
         )
         assert q(x) <= q(ref.x) + 1e-9
         assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12) and a @ x <= b + 1e-12
+
+
+# ------------------------------------------------------------------------------------------
+# §7.2 Step 1: the leader's transmitted plan builds the virtual reference trajectory
+
+
+def _ch7_settings(**kw):
+    """§7.3.2's FSC-MPC data (H = 4, ρ = 0.999, Q = diag(10, 5, 1), P = diag(1, 1, 0))."""
+    base = {
+        "horizon": 4,
+        "rho": 0.999,
+        "q": diag(10.0, 5.0, 1.0),
+        "p": diag(1.0, 1.0, 0.0),
+        "min_turn_rate_rad_s": -0.5,
+        "max_turn_rate_rad_s": 0.5,
+    }
+    return FscMpcSettings(**(base | kw))
+
+
+def test_class_declares_it_consumes_a_leader_plan():
+    assert FscMpcController.leader_input is LeaderPlan
+
+
+def test_steady_plan_is_bit_for_bit_the_held_input():
+    """A plan repeating the leader's current input is exactly the held-input problem (so
+    the Ch. 6 runs with a scripted reference are unchanged)."""
+    ctrl = FscMpcController()
+    own = VehicleState(2.0, 1.5, 2.2, 0.0, 0.4, 0.0, 0.0)
+    lead = VehicleState(2.0, 2.0, 0.0, 0.0, 0.1, 1.0, 0.2)
+    sp = LeaderFrameOffset(-2.0, 1.0)
+    mem = FscMpcMemory((0.7, 0.1) * 6)
+    held = ctrl.step(2.0, own, lead, sp, mem)
+    for plan in ((), ((1.0, 0.2),) * 64, ((1.0, 0.2),)):
+        got = ctrl.step(2.0, own, LeaderPlan(lead, plan, 0.5), sp, mem)
+        assert got.output == held.output and got.memory == held.memory and got.info == held.info
+
+
+def test_planned_reference_trajectory_is_71_of_the_leader_rollout():
+    """Independent check of (7.1)-(7.3) along the horizon: roll the leader out with its plan
+    and the robot with some inputs (exact arcs), take the virtual reference (7.1) of every
+    predicted leader pose and the tracking error (6.3); the problem's one-step-per-horizon-
+    step reference increments must give the same z_e(k+i)."""
+    g = FscMpcSettings(horizon=5)
+    ctrl = FscMpcController(g)
+    lead = VehicleState(3.0, 1.0, -2.0, 0.0, 0.7, 1.3, -0.1)
+    plan = ((1.3, -0.1), (0.0, 0.0), (-1.0, -0.15), (2.0, 0.4), (0.5, 0.0))
+    sp = LeaderFrameOffset(-5.0, 2.0)
+    own = VehicleState(3.0, -3.0, -4.0, 0.0, 0.2, 0.0, 0.0)
+    pb = ctrl.problem(own, LeaderPlan(lead, plan, g.dt_s), sp)
+    u = [(0.5, 0.3), (-1.0, 0.8), (2.0, -0.4), (0.0, 0.0), (3.5, 0.1)]
+    ln, le, lh = lead.north_m, lead.east_m, lead.heading_rad
+    x, y, th = own.north_m, own.east_m, own.heading_rad
+    z = pb.z0
+    for i in range(g.horizon):
+        ln, le, lh = unicycle_step(ln, le, lh, *plan[i], g.dt_s)
+        x, y, th = unicycle_step(x, y, th, *u[i], g.dt_s)
+        z = error_step(z, *u[i], pb.ref_inc[i], g.dt_s)
+        ref, vr, wr = virtual_reference(VehicleState(0.0, ln, le, 0.0, lh, *plan[i]), sp)
+        want = tracking_error(ref, (x, y, th))
+        assert z[:2] == pytest.approx(want[:2], abs=1e-12)
+        assert math.remainder(z[2] - want[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+        # the feed-forward of the error-input penalty (6.5) follows the plan too
+        assert (pb.ref_speeds_mps[i], pb.ref_turn_rates_rad_s[i]) == (vr, wr)
+
+
+def test_plan_sampling_short_plan_stale_state_and_fallbacks():
+    ctrl = FscMpcController(FscMpcSettings(horizon=4))
+    lead = VehicleState(10.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+    # too short: the last planned input is held beyond the plan's end
+    _, ui = ctrl.leader_inputs(LeaderPlan(lead, ((0.0, 0.0), (2.0, 0.1)), 0.5), 10.0)
+    assert ui == [(0.0, 0.0), (2.0, 0.1), (2.0, 0.1), (2.0, 0.1)]
+    # empty: the state's own input over the whole horizon; a bare state likewise
+    assert ctrl.leader_inputs(LeaderPlan(lead, (), 0.5), 10.0)[1] == [(1.0, 0.0)] * 4
+    assert ctrl.leader_inputs(lead, 10.0) == (lead, [(1.0, 0.0)] * 4)
+    # a plan with a finer spacing than δT is sampled at the middle of each δT
+    fine = tuple((0.1 * k, 0.0) for k in range(20))
+    assert [v for v, _ in ctrl.leader_inputs(LeaderPlan(lead, fine, 0.25), 10.0)[1]] == (
+        pytest.approx([0.1, 0.3, 0.5, 0.7])
+    )
+    # a state 0.3 s older than the sample: moved along the plan to t_s, then sampled
+    old = VehicleState(9.7, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+    st, ui = ctrl.leader_inputs(LeaderPlan(old, ((2.0, 0.0), (0.0, 0.0)), 0.5), 10.0)
+    assert (st.t_s, st.north_m, st.east_m) == pytest.approx((10.0, 0.6, 0.0))
+    assert ui == [(0.0, 0.0)] * 4  # 10.0 + 0.25 s falls in the plan's second interval
+
+
+def test_auto_takes_polar_only_when_the_reference_rests_over_the_whole_horizon():
+    """§7.3.2's stops are temporary: with the plan the follower sees the leader drive on
+    and keeps tracking in z_e instead of stabilizing in z_q (which could turn it round)."""
+    ctrl = FscMpcController(_ch7_settings())
+    rest = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    own = VehicleState(0.0, -5.3, 2.1, 0.0, 0.4, 0.0, 0.0)
+    sp = LeaderFrameOffset(-5.0, 2.0)
+    assert ctrl.problem(own, LeaderPlan(rest, ((0.0, 0.0),) * 4, 0.5), sp).polar
+    assert ctrl.problem(own, rest, sp).polar  # no plan: the current input is held
+    moves_on = LeaderPlan(rest, ((0.0, 0.0),) * 3 + ((1.0, 0.0),), 0.5)
+    assert not ctrl.problem(own, moves_on, sp).polar
+
+
+@pytest.mark.parametrize(("eps", "cycles"), [(1e-6, True), (1e-3, False)])
+def test_semidefinite_p_deadbeat_position_flips_the_heading_unless_eps_allows_slack(eps, cycles):
+    """With P = diag(1, 1, 0) and no position error, (6.15) demands the position error stay
+    (within ε) zero; to first order that is θ_e(k+1) = −θ_e(k): a heading 2-cycle that
+    never decays (the §7.3.2 robot-5 limit cycle).  ε = 1e-3 m (position bound
+    ε/√(1−ρ²) ≈ 0.022 m) lets the cost bring the heading in."""
+    ctrl = FscMpcController(_ch7_settings(contraction_abs_tol=eps))
+    mem = ctrl.reset()
+    x, y, th = 0.0, 0.0, 0.05
+    thetas = []
+    for k in range(40):
+        t = 0.5 * k
+        lead = VehicleState(t, t, 0.0, 0.0, 0.0, 1.0, 0.0)
+        res = ctrl.step(t, VehicleState(t, x, y, 0.0, th, 0.0, 0.0), lead, ZERO, mem)
+        mem = res.memory
+        thetas.append(res.info["theta_e_rad"])
+        x, y, th = unicycle_step(x, y, th, *res.output.as_tuple(), 0.5)
+    assert math.hypot(x - 20.0, y) < 0.03
+    if cycles:
+        assert thetas[-1] == pytest.approx(-thetas[-2], rel=1e-3)
+        assert abs(thetas[-1]) == pytest.approx(0.05, rel=1e-2)
+    else:
+        assert max(abs(t) for t in thetas[-10:]) < 1e-3

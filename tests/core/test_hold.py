@@ -68,7 +68,8 @@ def test_speed_rate_limits_keep_the_integrator_with_the_vehicle():
     mem = m.reset(state())
     cmd, mem, sat = m.map(ExtendedInput(5.0, 0.0), state(), 100.0, mem)
     assert mem.speed_ref_mps == pytest.approx(20.12) and cmd.speed_mps == pytest.approx(20.12)
+    assert sat.speed
     cmd, mem, sat = m.map(ExtendedInput(-5.0, 0.0), state(), 100.0, mem)
-    assert mem.speed_ref_mps == pytest.approx(20.04)
-    cmd, mem, _ = m.map(ExtendedInput(0.5, 0.0), state(), 100.0, mem)
-    assert mem.speed_ref_mps == pytest.approx(20.09)  # within the limits: untouched
+    assert mem.speed_ref_mps == pytest.approx(20.04) and sat.speed
+    cmd, mem, sat = m.map(ExtendedInput(0.5, 0.0), state(), 100.0, mem)
+    assert mem.speed_ref_mps == pytest.approx(20.09) and not sat.speed  # within: untouched

@@ -59,14 +59,18 @@ class SolveStatus(Enum):
 
 @dataclass(frozen=True, slots=True)
 class Problem:
-    """One instance of (6.15).  ``polar``: the state in (6.13)-(6.15) is z_q (6.8) of the
-    error, with α = ``alpha0`` and φ = α − θ_e + ``phi_shift`` at t_k (see
+    """One instance of (6.15) along a reference trajectory given one step at a time
+    (``ref_inc``, ``ref_speeds_mps``, ``ref_turn_rates_rad_s``: H entries each).
+    ``polar``: the state in (6.13)-(6.15) is z_q (6.8) of the error, with α = ``alpha0``
+    and φ = α − θ_e + ``phi_shift`` at t_k (see
     :func:`~uavform.controllers._mpc_model.polar_output`)."""
 
     z0: tuple[float, float, float]  # tracking error z_e (6.3) at t_k
     ref_inc: tuple[tuple[float, float, float], ...]  # per step, see reference_increment
-    ref_speed_mps: float  # v_r, ω_r for the error-input penalty (0, 0 for absolute)
-    ref_turn_rate_rad_s: float
+    # v_r,i, ω_r,i per step (i = 0..H−1): the reference's feed-forward for the error-input
+    # penalty ū_i = [v_r,i cos θ_e,i, ω_r,i] (unused for the absolute penalty)
+    ref_speeds_mps: tuple[float, ...]
+    ref_turn_rates_rad_s: tuple[float, ...]
     error_penalty: bool
     dt_s: float
     lq: np.ndarray  # upper Cholesky factors: zᵀQz = ‖L_Q z‖²
@@ -143,14 +147,14 @@ def cost_and_z1(pb: Problem, u: np.ndarray) -> tuple[float, tuple[float, float, 
     dt = pb.dt_s
     polar = pb.polar
     err = pb.error_penalty
-    vr, wr = pb.ref_speed_mps, pb.ref_turn_rate_rad_s
+    vrs, wrs = pb.ref_speeds_mps, pb.ref_turn_rates_rad_s
     aprev, shift = pb.alpha0, pb.phi_shift
     f = 0.0
     y1 = z
     for i, inc in enumerate(pb.ref_inc):
         v, w = ul[2 * i], ul[2 * i + 1]
         if err:
-            e0, e1 = v - vr * math.cos(z[2]), w - wr
+            e0, e1 = v - vrs[i] * math.cos(z[2]), w - wrs[i]
         else:
             e0, e1 = v, w
         z = error_step(z, v, w, inc, dt)
@@ -229,7 +233,7 @@ def derivatives(
     t = pb.dt_s
     ul = u.tolist()
     err = pb.error_penalty
-    vr, wr = pb.ref_speed_mps, pb.ref_turn_rate_rad_s
+    vrs, wrs = pb.ref_speeds_mps, pb.ref_turn_rates_rad_s
     polar = pb.polar
     q, rm, p = pb._f
     aprev, shift, lmin = pb.alpha0, pb.phi_shift, pb.min_range_m
@@ -250,7 +254,8 @@ def derivatives(
         te = z[2]
         thetas.append(te)
         if err:
-            e0, e1 = v - vr * math.cos(te), w - wr
+            vr = vrs[i]
+            e0, e1 = v - vr * math.cos(te), w - wrs[i]
             sin_l.append(vr * math.sin(te))
         else:
             e0, e1 = v, w
@@ -299,7 +304,7 @@ def derivatives(
             g2 += a[2] * l0 + a[5] * l1 + l2
             if err:
                 g2 += 2.0 * re_l[i] * sin_l[i]
-                mi[12] += 2.0 * re_l[i] * vr * math.cos(thetas[i])
+                mi[12] += 2.0 * re_l[i] * vrs[i] * math.cos(thetas[i])
         l0, l1, l2 = g0, g1, g2
         hx, hy = hx_l[i - 1], hy_l[i - 1]
         mk = ms[i - 1]
@@ -844,8 +849,8 @@ def _with_kappa(pb: Problem, kappa: float) -> Problem:
     return Problem(
         pb.z0,
         pb.ref_inc,
-        pb.ref_speed_mps,
-        pb.ref_turn_rate_rad_s,
+        pb.ref_speeds_mps,
+        pb.ref_turn_rates_rad_s,
         pb.error_penalty,
         pb.dt_s,
         pb.lq,

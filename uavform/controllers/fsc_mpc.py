@@ -10,15 +10,20 @@ tracking error z_e (6.3) of the robot with respect to the (virtual) reference ro
 tracking, or its polar coordinates z_q = [l, φ, α] (6.8) for point stabilization (§6.3:
 "systems like (6.4) and (6.9)"): with z_e a lateral offset beside a goal at rest can never
 be contracted (docs/thesis_tables.md), with z_q it can.  ``AUTO`` uses z_q while the
-reference is at rest and z_e while it moves, so one controller does tracking, point
-stabilization and both at once (a reference that stops and reverses, §6.5.3); it is the
-default (with a moving reference it is ``CARTESIAN``, the previous behaviour).
+reference is at rest over the whole horizon and z_e otherwise, so one controller does
+tracking, point stabilization and both at once (a reference that stops and reverses,
+§6.5.3); it is the default (with a moving reference it is ``CARTESIAN``).
 
 Reconstruction choices (see docs/thesis_tables.md):
 
 * Prediction model f: the exact ZOH discretization of the error kinematics (6.4) —
-  both robots move on arcs over δT (:mod:`._mpc_model`); the reference keeps its current
-  [v_r, ω_r] over the horizon (the controller knows nothing of its future inputs).  z_q
+  both robots move on arcs over δT (:mod:`._mpc_model`).  The reference trajectory is
+  built one step per horizon step from the leader's transmitted plan (§7.2 Step 1,
+  ``leader_input = LeaderPlan``): the virtual reference (7.1) moves by the rigid-point arc
+  of the leader's planned input of that step, and that step's feed-forward enters the
+  error-input penalty.  Given a bare ``VehicleState`` (or an empty plan) the leader's
+  current [v_r, ω_r] is held over the horizon; a plan shorter than H has its last entry
+  held.  z_q
   is an output map of the predicted z_e (exact (6.9) under ZOH), α and φ lifted
   continuously along the horizon; at t_k they are (6.8) as printed, wrapped to (−π, π].
   Within ``polar_min_range_m`` of the goal z_e is used ((6.9) is singular at l = 0).
@@ -54,7 +59,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.optimize import minimize
 
-from uavform.controllers._mpc_model import reference_increment
+from uavform.controllers._mpc_model import reference_increment, unicycle_step
 from uavform.controllers._mpc_sqp import (
     Problem,
     Solution,
@@ -68,7 +73,13 @@ from uavform.controllers._mpc_sqp import (
     solve,
 )
 from uavform.controllers._mpc_sqp import constraint as _constraint
-from uavform.controllers.base import ControllerStep, Event, OutputKind, VelocityInput
+from uavform.controllers.base import (
+    ControllerStep,
+    Event,
+    LeaderPlan,
+    OutputKind,
+    VelocityInput,
+)
 from uavform.controllers.tracking import (
     polar_coordinates,
     relative_pose,
@@ -76,7 +87,7 @@ from uavform.controllers.tracking import (
     virtual_reference,
 )
 from uavform.errors import InvalidValueError
-from uavform.types import LeaderFrameOffset, VehicleState
+from uavform.types import LeaderFrameOffset, VehicleState, wrap_pi
 
 __all__ = [
     "FscMpcController",
@@ -247,12 +258,13 @@ class FscMpcMemory:
 class FscMpcController:
     """FSC-MPC (6.15) for a unicycle tracking (or stabilizing at) a reference robot.
 
-    ``leader`` is the reference robot's state ([v_r, ω_r] = speed_mps, turn_rate_rad_s);
-    ``setpoint`` an offset in its frame ((0, 0): the reference itself; otherwise the
+    ``leader`` is the reference robot's :class:`LeaderPlan` (its state and planned inputs,
+    §7.2 Step 1) or just its state ([v_r, ω_r] = speed_mps, turn_rate_rad_s, then held over
+    the horizon); ``setpoint`` an offset in its frame ((0, 0): the reference itself; otherwise the
     virtual reference robot (7.1)).  Output: :class:`VelocityInput` within the bounds.
     """
 
-    leader_input: ClassVar[type[VehicleState]] = VehicleState
+    leader_input: ClassVar[type] = LeaderPlan
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
     def __init__(self, settings: FscMpcSettings | None = None) -> None:
@@ -262,8 +274,44 @@ class FscMpcController:
         """Step 0: u(i; 0) = 0."""
         return FscMpcMemory((0.0,) * (2 * self.settings.horizon))
 
-    def uses_polar(self, z_e: tuple[float, float, float], vr: float, wr: float) -> bool:
-        """Whether this sample's (6.15) is written in z_q (6.8) rather than z_e (6.3)."""
+    def leader_inputs(
+        self, leader: VehicleState | LeaderPlan, t_s: float
+    ) -> tuple[VehicleState, list[tuple[float, float]]]:
+        """The leader's state at ``t_s`` and its inputs [v_i, ω_i](k+m), m = 0..H−1 (§7.2
+        Step 1): from a :class:`LeaderPlan` sampled at the middle of each δT (its last entry
+        held beyond its end; the state's own input when the plan is empty), or the current
+        input of a bare :class:`VehicleState` held over the horizon.  A plan whose state is
+        older than ``t_s`` is rolled forward along the plan to ``t_s``."""
+        g = self.settings
+        if not isinstance(leader, LeaderPlan):
+            return leader, [(leader.speed_mps, leader.turn_rate_rad_s)] * g.horizon
+        st = leader.state
+        plan = leader.inputs
+        if not plan:
+            return st, [(st.speed_mps, st.turn_rate_rad_s)] * g.horizon
+        pdt = leader.dt_s if leader.dt_s > 0.0 else g.dt_s
+        last = len(plan) - 1
+        t0 = st.t_s  # the plan's inputs apply from the state's time on
+
+        def at(t: float) -> tuple[float, float]:
+            return plan[min(max(math.floor((t - t0) / pdt + 1e-9), 0), last)]
+
+        lag = t_s - st.t_s
+        if lag > 1e-9:  # a stale leader state: bring it to our sample time along its plan
+            v, w = at(st.t_s + 0.5 * lag)
+            n, e, h = unicycle_step(st.north_m, st.east_m, st.heading_rad, v, w, lag)
+            st = VehicleState(t_s, n, e, st.alt_m, wrap_pi(h), v, w)
+        return st, [at(t_s + (m + 0.5) * g.dt_s) for m in range(g.horizon)]
+
+    def uses_polar(
+        self,
+        z_e: tuple[float, float, float],
+        vr: float | tuple[float, ...],
+        wr: float | tuple[float, ...],
+    ) -> bool:
+        """Whether this sample's (6.15) is written in z_q (6.8) rather than z_e (6.3).
+        ``vr``, ``wr``: the reference's feed-forward, one value or one per horizon step;
+        AUTO takes z_q only when the reference is at rest over the whole horizon."""
         g = self.settings
         if g.state is MpcState.CARTESIAN:
             return False
@@ -271,21 +319,37 @@ class FscMpcController:
             return False
         if g.state is MpcState.POLAR:
             return True
-        return abs(vr) <= g.rest_speed_mps and abs(wr) <= g.rest_turn_rate_rad_s
+        vs = vr if isinstance(vr, tuple) else (vr,)
+        ws = wr if isinstance(wr, tuple) else (wr,)
+        return all(abs(v) <= g.rest_speed_mps for v in vs) and all(
+            abs(w) <= g.rest_turn_rate_rad_s for w in ws
+        )
 
     def problem(
-        self, own: VehicleState, leader: VehicleState, setpoint: LeaderFrameOffset
+        self,
+        own: VehicleState,
+        leader: VehicleState | LeaderPlan,
+        setpoint: LeaderFrameOffset,
+        t_s: float | None = None,
     ) -> Problem:
-        """The instance of (6.15) at this state."""
+        """The instance of (6.15) at this state: the virtual reference (7.1) of the leader's
+        pose, moved one step per horizon step by the leader's (planned) inputs."""
         g = self.settings
         lq, lr, p, lo, hi = g._mats
-        ref, vr, wr = virtual_reference(leader, setpoint)
+        lead, inputs = self.leader_inputs(leader, own.t_s if t_s is None else t_s)
+        ref, _, _ = virtual_reference(lead, setpoint)
+        fwd, right = setpoint.forward_m, setpoint.right_m
         pose = (own.north_m, own.east_m, own.heading_rad)
         z0 = tracking_error(ref, pose)
-        inc = reference_increment(
-            leader.speed_mps, leader.turn_rate_rad_s, setpoint.forward_m, setpoint.right_m, g.dt_s
-        )
-        polar = self.uses_polar(z0, vr, wr)
+        if all(u == inputs[0] for u in inputs):  # one arc repeated (no plan, or a steady one)
+            incs = (reference_increment(inputs[0][0], inputs[0][1], fwd, right, g.dt_s),)
+            incs *= g.horizon
+        else:
+            incs = tuple(reference_increment(v, w, fwd, right, g.dt_s) for v, w in inputs)
+        # the virtual reference's feed-forward [v_r, ω_r] (7.1): v_i − ω_i Δy, ω_i
+        vrs = tuple(v - w * right for v, w in inputs)
+        wrs = tuple(w for _, w in inputs)
+        polar = self.uses_polar(z0, vrs, wrs)
         if polar:
             # (6.8) as printed, of the robot's pose in the goal frame: φ = atan2(−y, −x) and
             # α = φ − θ, both in (−π, π]; φ = α − θ_e + shift along the prediction
@@ -300,9 +364,9 @@ class FscMpcController:
         err = g.input_penalty is InputPenalty.ERROR
         return Problem(
             z0,
-            (inc,) * g.horizon,
-            vr,
-            wr,
+            incs,
+            vrs,
+            wrs,
             err,
             g.dt_s,
             lq,
@@ -321,12 +385,12 @@ class FscMpcController:
         self,
         t_s: float,
         own: VehicleState,
-        leader: VehicleState,
+        leader: VehicleState | LeaderPlan,
         setpoint: LeaderFrameOffset,
         memory: FscMpcMemory | None,
     ) -> ControllerStep:
         g = self.settings
-        pb = self.problem(own, leader, setpoint)
+        pb = self.problem(own, leader, setpoint, t_s)
         warm = self._warm(memory)
         sol = solve(
             pb,
