@@ -41,17 +41,13 @@ def atomic_directory(out: Path) -> Iterator[Path]:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ""
-    return v
-
-
 def write_log(result: RunResult, path: Path) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    """One row per vehicle per control step (floats as Python's shortest round-trip repr;
+    every logged value is finite — states and commands are validated on construction)."""
+    with open(path, "w", newline="", encoding="utf-8", buffering=1 << 20) as fh:
         w = csv.writer(fh)
         w.writerow(LOG_COLUMNS)
-        w.writerows([tuple(map(_fmt, r)) for r in result.rows])
+        w.writerows(result.rows)
 
 
 def _json_safe(obj: Any) -> Any:
