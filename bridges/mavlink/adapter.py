@@ -294,6 +294,10 @@ class MavlinkAutopilot:
 
         if self.link.last_heartbeat_local_s is None:
             self.connect(min(left(), 10.0))
+        elif not self.granted_rates_hz and self.config.message_rates_hz:
+            # the caller started the link and a HEARTBEAT came in before bring_up: the
+            # telemetry rates were never asked for (the vehicle would stay at its defaults)
+            self.request_message_rates()
         state = self.wait_state(left())
         if cmd is None:
             cmd = HoldCommand(

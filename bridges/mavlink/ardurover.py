@@ -118,9 +118,29 @@ class ArduCopterAutopilot(VelocityYawRateAutopilot):
     firmware_name = "ArduCopter"
     controls_altitude = True
 
+    def __init__(self, config: AdapterConfig, setpoint: VelocitySetpoint | None = None) -> None:
+        super().__init__(config, setpoint)
+        self._taking_off = False
+
+    def _emit(self, cmd: HoldCommand, full: bool) -> None:
+        # a velocity target during the take-off would abandon it (ModeGuided::
+        # set_vel_accel_NED_m switches the submode), so nothing is sent until it is done
+        if not self._taking_off:
+            super()._emit(cmd, full)
+
     def _arm_and_takeoff(self, takeoff_alt_m: float, timeout_s: float) -> None:
-        """Copter takes off from GUIDED: mode, arm, MAV_CMD_NAV_TAKEOFF, wait altitude."""
-        self.set_mode(CopterMode.GUIDED, timeout_s)
-        self.arm(timeout_s)
-        self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_alt_m)
-        self._wait_alt(0.9 * takeoff_alt_m, timeout_s)
+        """Copter takes off from GUIDED: mode, arm, MAV_CMD_NAV_TAKEOFF (param7 = metres
+        above home), wait for 90 % of the altitude; setpoints are held back meanwhile."""
+        deadline = time.monotonic() + timeout_s
+
+        def left() -> float:
+            return max(deadline - time.monotonic(), 0.1)
+
+        self._taking_off = True
+        try:
+            self.set_mode(CopterMode.GUIDED, left())
+            self.arm(left())
+            self.command_long(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_alt_m)
+            self._wait_alt(0.9 * takeoff_alt_m, left())
+        finally:
+            self._taking_off = False

@@ -1,7 +1,8 @@
 """SITL vehicles that speak real MAVLink: any :mod:`sim` vehicle exposed over UDP with
-ArduPlane / ArduRover command semantics (see ``sim/sitl/API.md``)."""
+ArduPlane / ArduRover / ArduCopter command semantics (see ``sim/sitl/API.md``)."""
 
 from sim.sitl.config import (
+    CopterMode,
     Firmware,
     GeoPoint,
     PlaneMode,
@@ -14,6 +15,7 @@ from sim.sitl.server import SitlServer, SitlStats, SitlVehicleHandle
 from sim.vehicle import InitialState
 
 __all__ = [
+    "CopterMode",
     "Firmware",
     "GeoPoint",
     "InitialState",

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``sitl`` options (values are validated by :func:`run`, one line per error)."""
     parser.add_argument("--model", required=True, help="holding | unicycle")
     parser.add_argument(
-        "--firmware", default=None, help="arduplane | ardurover (default: by model)"
+        "--firmware", default=None, help="arduplane | ardurover | arducopter (default: by model)"
     )
     parser.add_argument("--home", required=True, help="LAT,LON,ALT (degrees, degrees, m AMSL)")
     parser.add_argument("--port", required=True, help="UDP port on 127.0.0.1 (first vehicle)")
@@ -152,7 +152,9 @@ def _parse(args: argparse.Namespace) -> _Opts:
     try:
         firmware = Firmware(fw_text)
     except ValueError:
-        raise InvalidValueError("--firmware", fw_text, "arduplane | ardurover") from None
+        raise InvalidValueError(
+            "--firmware", fw_text, "arduplane | ardurover | arducopter"
+        ) from None
     if firmware is Firmware.ARDUPLANE and args.model == "unicycle":
         raise InvalidValueError("--model", args.model, "holding with --firmware arduplane")
     parts = str(args.home).split(",")

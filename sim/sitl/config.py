@@ -33,6 +33,7 @@ class Firmware(Enum):
 
     ARDUPLANE = "arduplane"
     ARDUROVER = "ardurover"
+    ARDUCOPTER = "arducopter"
 
 
 class PlaneMode(IntEnum):
@@ -56,6 +57,18 @@ class RoverMode(IntEnum):
     RTL = 11
     GUIDED = 15
     INITIALISING = 16
+
+
+class CopterMode(IntEnum):
+    """ArduCopter custom modes emulated here (Copter has no INITIALISING mode number: it
+    reports STABILIZE while it initialises)."""
+
+    STABILIZE = 0
+    ALT_HOLD = 2
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,6 +215,16 @@ class SitlConfig:
     def effective_limits(self) -> VehicleLimits:
         if self.limits is not None:
             return self.limits
+        if self.firmware is Firmware.ARDUCOPTER:
+            # WPNAV_SPEED 10 m/s (flies backwards too), WPNAV_SPEED_UP 2.5, WPNAV_SPEED_DN 1.5,
+            # yaw rate 90 °/s
+            return VehicleLimits(
+                min_speed_mps=-10.0,
+                max_speed_mps=10.0,
+                max_turn_rate_rad_s=math.radians(90.0),
+                max_climb_rate_mps=2.5,
+                max_sink_rate_mps=1.5,
+            )
         if self.firmware is Firmware.ARDUROVER:
             return VehicleLimits(
                 min_speed_mps=-2.0 if self.model == "unicycle" else 0.0,
@@ -222,6 +245,10 @@ class SitlConfig:
             return self.params
         if self.model == "unicycle":
             return HoldingParams(0.0, 0.0, 0.0, 0.0)
+        if self.firmware is Firmware.ARDUCOPTER:
+            # a multicopter's velocity and yaw-rate loops: first order, 0.5 s / 0.2 s; its
+            # altitude tracks the climb-rate governed reference (position controller)
+            return HoldingParams(0.5, 0.2, 0.0, 0.0)
         return HoldingParams()
 
 

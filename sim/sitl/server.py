@@ -246,9 +246,10 @@ class _Vehicle:
         t_ms = int(emu.t_s * 1000.0) & 0xFFFFFFFF
         fw = self.cfg.firmware
         if mid == HEARTBEAT:
-            vtype = (
-                mav.MAV_TYPE_FIXED_WING if fw is Firmware.ARDUPLANE else mav.MAV_TYPE_GROUND_ROVER
-            )
+            vtype = {
+                Firmware.ARDUPLANE: mav.MAV_TYPE_FIXED_WING,
+                Firmware.ARDUCOPTER: mav.MAV_TYPE_QUADROTOR,
+            }.get(fw, mav.MAV_TYPE_GROUND_ROVER)
             return mav.MAVLink_heartbeat_message(
                 vtype,
                 mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -315,7 +316,7 @@ class _Vehicle:
                 | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             )
-            if fw is Firmware.ARDUROVER:
+            if fw in (Firmware.ARDUROVER, Firmware.ARDUCOPTER):
                 caps |= mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             return mav.MAVLink_autopilot_version_message(
                 caps, 0x04050000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0, [0] * 18
@@ -546,6 +547,13 @@ class _Vehicle:
                 ("TKOFF_ALT", plant.takeoff_alt_m),
                 ("WP_LOITER_RAD", plant.loiter_radius_m),
                 ("ROLL_LIMIT_DEG", math.degrees(plant.roll_limit_rad)),
+            ]
+        elif self.cfg.firmware is Firmware.ARDUCOPTER:
+            ps += [
+                ("WPNAV_SPEED", 100.0 * lim.max_speed_mps),
+                ("WPNAV_SPEED_UP", 100.0 * lim.max_climb_rate_mps),
+                ("WPNAV_SPEED_DN", 100.0 * lim.max_sink_rate_mps),
+                ("GUID_TIMEOUT", self.cfg.guided_timeout_s),
             ]
         else:
             ps += [("WP_SPEED", lim.max_speed_mps)]

@@ -322,3 +322,55 @@ def test_interrupt_stops_every_sitl(tmp_path):
     assert rc == 130
     assert not any(alive(pid) for pid in children)
     assert not (tmp_path / "o").exists()
+
+
+RB_SHORT = ["scenario.duration_s=30", "scenario.control_period_s=0.1"]
+
+
+@pytest.mark.mavlink
+def test_c3_unicycles_reversing_over_mavlink_like_lockstep(tmp_path):
+    """§5.5.2 (C3 follower, leader reversing at -17.5 m/s) on two ArduRover SITLs, shortened
+    to 30 s at δT = 0.1 s, speed-up 10: the rover path of the run end to end."""
+    out = tmp_path / "rb"
+    rc = main(
+        ["simulate", "ch5_robust_backward", "--via", "mavlink", "--speedup", "10",
+         "--out", str(out), *[a for s in RB_SHORT for a in ("--set", s)]]
+    )  # fmt: skip
+    assert rc == 0
+    assert sitl_children(os.getpid()) == []
+    summary = json.loads((out / "summary.json").read_text())
+    links = summary["links"]
+    assert {v["firmware"] for v in links.values()} == {"ArduRover"}
+    for link in links.values():
+        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 20, link
+    assert summary["loop"]["missed_ticks"] <= 3  # of 301
+    # the rovers start armed in GUIDED with the initial speed target; the run connected well
+    # within the 3 s (vehicle time) target timeout, so both still reverse at t = 0
+    init = summary["initial_states"]
+    for v in init.values():
+        assert v["speed_mps"] == pytest.approx(-17.5, abs=0.05), v
+        assert v["offset_from_config_m"] < 17.5 * 3.0 * 0.5  # < half the timeout's travel
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["vehicle"] == "robot2"]
+    assert len(rows) >= 298
+    assert all(float(r["speed_mps"]) < 0.0 for r in rows)  # the follower reverses throughout
+    last = rows[-1]
+    assert abs(float(last["range_error_m"])) < 1.0
+    assert abs(float(last["bearing_error_rad"])) < 0.02
+    # lockstep from the states the MAVLink vehicles really had at t = 0
+    sets = [
+        f"vehicles.{vid}.initial.{k}={v[k]!r}"
+        for vid, v in init.items()
+        for k in ("north_m", "east_m", "heading_rad", "speed_mps")
+    ]
+    ls = run(config.load(config.resolve("ch5_robust_backward"), [*RB_SHORT, *sets]))
+    ls_rows = {round(r[0], 6): r for r in ls.rows if r[1] == "robot2"}
+    d_l = [abs(float(r["range_error_m"]) - ls_rows[round(float(r["t_s"]), 6)][14]) for r in rows]
+    d_b = [
+        abs(float(r["bearing_error_rad"]) - ls_rows[round(float(r["t_s"]), 6)][15]) for r in rows
+    ]
+    # measured 1.0-2.9 m / 0.005-0.046 rad over 7 runs, the largest where the follower swings
+    # round onto its slot at 16-19 s (|ω| saturated at 1 rad/s); elsewhere ≤ 0.1 m / 0.001 rad
+    assert max(d_l) < 5.0 and max(d_b) < 0.1, (max(d_l), max(d_b))
+    worst = max(range(len(rows)), key=lambda i: d_b[i])
+    print("C3 rovers: max |Δe_l|", max(d_l), "max |Δe_η|", max(d_b), "at", rows[worst]["t_s"])

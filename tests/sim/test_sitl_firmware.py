@@ -7,12 +7,14 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sim.sitl.config import Firmware, GeoPoint, PlaneMode, RoverMode, SitlConfig
+from sim.sitl.config import CopterMode, Firmware, GeoPoint, PlaneMode, RoverMode, SitlConfig
 from sim.sitl.firmware import (
     ACCEPTED,
     DENIED,
     FAILED,
+    UNSUPPORTED,
     Command,
+    CopterEmulator,
     PlaneEmulator,
     RoverEmulator,
     command_long_as_int,
@@ -242,3 +244,190 @@ def test_rover_guided_commands_ignored_outside_guided() -> None:
     assert emu.vehicle_state().speed_mps == 0.0
     assert emu.handle_command(cmd(43000, 0, 1.0)) != ACCEPTED  # plane-only command
     assert not emu.set_mode(99)
+
+
+# -- ArduCopter ---------------------------------------------------------------------------
+
+
+def copter(**kw) -> CopterEmulator:
+    base = dict(model="unicycle", firmware=Firmware.ARDUCOPTER, home=HOME, port=0, prearm_s=1.0)
+    base.update(kw)
+    return CopterEmulator(SitlConfig(**base))
+
+
+def takeoff(alt: float, p3: float = 0.0) -> Command:
+    return command_long_as_int(mav.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, p3, 0.0, 0.0, 0.0, alt))
+
+
+def spt(frame: int, mask: int, vx=0.0, vy=0.0, vz=0.0, yaw=0.0, yaw_rate=0.0):
+    return mav.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, frame, mask, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, yaw, yaw_rate
+    )
+
+
+def flying_copter(alt: float = 10.0, heading: float = 0.0) -> CopterEmulator:
+    emu = copter(initial=InitialState(0.0, 0.0, 0.0, heading, 0.0))
+    run(emu, 1.1)
+    assert emu.set_mode(CopterMode.GUIDED) and emu.handle_command(ARM) == ACCEPTED
+    assert emu.handle_command(takeoff(alt)) == ACCEPTED
+    run(emu, alt / emu.limits.max_climb_rate_mps + 0.5)
+    return emu
+
+
+def test_copter_boot_heartbeat_and_prearm() -> None:
+    emu = copter(prearm_s=2.0)
+    # Copter has no INITIALISING mode number: STABILIZE while it initialises
+    assert emu.mode == CopterMode.STABILIZE and emu.system_status() == mav.MAV_STATE_CALIBRATING
+    assert emu.handle_command(ARM) == FAILED
+    assert not emu.set_mode(CopterMode.GUIDED)
+    run(emu, 2.1)
+    assert emu.prearm_ok and emu.set_mode(CopterMode.GUIDED)
+    bm = emu.base_mode()
+    assert bm & mav.MAV_MODE_FLAG_GUIDED_ENABLED and bm & mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    assert not bm & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert emu.handle_command(ARM) == ACCEPTED
+    assert emu.base_mode() & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert not emu.set_mode(16)  # no such Copter mode
+
+
+def test_copter_takeoff_rules_and_climb_at_wpnav_speed_up() -> None:
+    emu = copter()
+    run(emu, 1.1)
+    assert emu.set_mode(CopterMode.GUIDED)
+    assert emu.handle_command(takeoff(10.0)) == FAILED  # disarmed
+    assert emu.handle_command(ARM) == ACCEPTED
+    assert emu.set_mode(CopterMode.STABILIZE)
+    assert emu.handle_command(takeoff(10.0)) == FAILED  # STABILIZE has no user take-off
+    assert emu.set_mode(CopterMode.ALT_HOLD)
+    assert emu.handle_command(takeoff(10.0)) == FAILED  # ALT_HOLD only without navigation
+    assert emu.set_mode(CopterMode.GUIDED)
+    assert emu.handle_command(takeoff(-1.0)) == FAILED  # downwards
+    assert emu.handle_command(takeoff(float("nan"))) == DENIED
+    assert emu.handle_command(takeoff(10.0)) == ACCEPTED and emu.flying
+    assert emu.handle_command(takeoff(20.0)) == FAILED  # not landed any more
+    rate = emu.limits.max_climb_rate_mps  # WPNAV_SPEED_UP
+    run(emu, 2.0)
+    assert emu.vehicle_state().alt_m == pytest.approx(2.0 * rate, abs=0.06)
+    assert emu.vehicle_state().speed_mps == 0.0
+    run(emu, 10.0 / rate)
+    st = emu.vehicle_state()
+    assert st.alt_m == pytest.approx(10.0, abs=1e-9) and emu.sub == "hold"
+    # disarm in flight refused (not forced)
+    assert emu.handle_command(cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)) == FAILED
+
+
+def test_copter_body_velocity_yaw_rate_then_stop_after_3_s() -> None:
+    emu = flying_copter(heading=0.5)
+    # 1479: velocity + yaw rate; BODY_NED: vx along the nose, vz down
+    emu.handle_set_position_target_local_ned(
+        spt(mav.MAV_FRAME_BODY_NED, 1479, vx=3.0, vz=-1.0, yaw_rate=0.2)
+    )
+    run(emu, 0.02)
+    assert emu.speed_cmd == pytest.approx(3.0) and emu.turn_cmd == pytest.approx(0.2)
+    # kinematics (4.2): the unicycle arc, radius V/ω, independent of this emulator's stepping
+    x0 = emu.x
+    t0 = emu.t_s
+    for _ in range(50):  # stream at 50 Hz: body velocity re-rotated to the current yaw
+        emu.handle_set_position_target_local_ned(
+            spt(mav.MAV_FRAME_BODY_NED, 1479, vx=3.0, vz=-1.0, yaw_rate=0.2)
+        )
+        run(emu, 0.02)
+    st = emu.vehicle_state()
+    tau = emu.t_s - t0
+    assert st.heading_rad == pytest.approx(x0[2] + 0.2 * tau, abs=1e-9)
+    r = 3.0 / 0.2
+    n1 = x0[0] + r * (math.sin(x0[2] + 0.2 * tau) - math.sin(x0[2]))
+    e1 = x0[1] - r * (math.cos(x0[2] + 0.2 * tau) - math.cos(x0[2]))
+    assert math.hypot(st.north_m - n1, st.east_m - e1) < 0.05
+    assert st.alt_m == pytest.approx(x0[5] + 1.0 * tau, abs=1e-6)  # vz = -1 → climb 1 m/s
+    # nothing for 3 s: zero velocity, stop rotating, hold altitude
+    run(emu, 3.05)
+    st = emu.vehicle_state()
+    assert st.speed_mps == 0.0 and st.turn_rate_rad_s == 0.0 and st.climb_rate_mps == 0.0
+    alt = st.alt_m
+    run(emu, 1.0)
+    assert emu.vehicle_state().alt_m == pytest.approx(alt) and emu.flying
+
+
+def test_copter_frames_local_and_offset_yaw_angle_and_bad_input() -> None:
+    emu = flying_copter(heading=0.0)
+    # LOCAL_NED: earth frame; the copter flies the component along its heading (north)
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 1479, vx=2.0, vy=2.0))
+    run(emu, 0.02)
+    assert emu.speed_cmd == pytest.approx(2.0)
+    emu.handle_set_position_target_local_ned(
+        spt(mav.MAV_FRAME_LOCAL_OFFSET_NED, 1479, vx=-1.5, yaw_rate=-0.3)
+    )
+    run(emu, 0.02)
+    assert emu.speed_cmd == pytest.approx(-1.5) and emu.turn_cmd == pytest.approx(-0.3)
+    # yaw angle (rate ignored: 0b1000_0000_0000 | 455 = 2503), BODY_OFFSET_NED: relative yaw
+    psi0 = emu.x[2]
+    emu.handle_set_position_target_local_ned(
+        spt(mav.MAV_FRAME_BODY_OFFSET_NED, 2503, vx=1.0, yaw=0.4)
+    )
+    run(emu, 8.0 * 0.02)
+    for _ in range(150):
+        emu.handle_set_position_target_local_ned(
+            spt(mav.MAV_FRAME_LOCAL_NED, 2503, vx=0.0, yaw=psi0 + 0.4)
+        )
+        run(emu, 0.02)
+    assert emu.x[2] == pytest.approx(psi0 + 0.4, abs=0.01)
+    # accel feed-forward accepted by Copter (unlike Rover): 1479 & ~448 still flies velocity
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 1479 & ~448, vx=1.0))
+    run(emu, 0.02)
+    assert emu.sub == "vel" and emu.vel_target is not None
+    # unsupported frame → ModeGuided::init(true): stop and hold
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_GLOBAL_INT, 1479, vx=2.0))
+    assert emu.sub == "hold" and emu.vel_target is None
+    # force-set with acceleration used → stop
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 1479, vx=2.0))
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, (1479 & ~448) | 512))
+    assert emu.sub == "hold"
+    # everything ignored → stop
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 1479, vx=2.0))
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 0b110111111111))
+    assert emu.sub == "hold"
+    # outside GUIDED: ignored
+    assert emu.set_mode(CopterMode.LOITER)
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_LOCAL_NED, 1479, vx=2.0))
+    run(emu, 0.5)
+    assert emu.vel_target is None and emu.vehicle_state().speed_mps == 0.0
+
+
+def test_copter_velocity_target_abandons_takeoff_and_guided_change_unsupported() -> None:
+    emu = copter()
+    run(emu, 1.1)
+    assert emu.set_mode(CopterMode.GUIDED) and emu.handle_command(ARM) == ACCEPTED
+    # on the ground a velocity target does nothing (make_safe_ground_handling)
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_BODY_NED, 1479, vx=2.0))
+    run(emu, 1.0)
+    assert emu.vehicle_state().north_m == 0.0 and not emu.flying
+    assert emu.handle_command(takeoff(10.0)) == ACCEPTED
+    run(emu, 1.0)
+    assert emu.set_mode(CopterMode.GUIDED) and emu.sub == "takeoff"  # same mode: no re-entry
+    emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_BODY_NED, 1479, vx=1.0))
+    run(emu, 2.0)
+    st = emu.vehicle_state()
+    assert emu.sub == "vel" and st.alt_m < 3.0 and st.climb_rate_mps == 0.0
+    for c in (
+        cmd(43000, 0.0, 5.0),
+        cmd(43001, z=20.0),
+        cmd(43002, 1.0, 90.0, 1.0),
+    ):
+        assert emu.handle_command(c) == UNSUPPORTED  # GUIDED_CHANGE_* are plane-only
+
+
+def test_copter_land_disarms_and_rtl_returns_home() -> None:
+    emu = flying_copter(alt=5.0)
+    for _ in range(100):
+        emu.handle_set_position_target_local_ned(spt(mav.MAV_FRAME_BODY_NED, 1479, vx=4.0))
+        run(emu, 0.05)
+    assert emu.vehicle_state().north_m > 15.0
+    assert emu.handle_command(cmd(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ACCEPTED
+    run(emu, 60.0)
+    st = emu.vehicle_state()
+    assert math.hypot(st.north_m, st.east_m) < 2.0 and not emu.flying and not emu.armed
+    emu2 = flying_copter(alt=3.0)
+    assert emu2.handle_command(cmd(mav.MAV_CMD_NAV_LAND)) == ACCEPTED
+    run(emu2, 3.0 / emu2.LAND_SPEED_MPS + 0.2)
+    assert not emu2.flying and not emu2.armed and emu2.vehicle_state().alt_m == 0.0

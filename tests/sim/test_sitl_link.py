@@ -351,3 +351,33 @@ def test_several_vehicles_distinct_ports_and_sysids(server_factory) -> None:
         srv.vehicle(9)
     with pytest.raises(ValueError, match="distinct system ids"):
         SitlServer([airborne(sysid=1), airborne(sysid=1)])
+
+
+def test_copter_heartbeat_takeoff_velocity_and_3_s_timeout(server_factory) -> None:
+    cfg = SitlConfig(
+        model="unicycle", firmware=Firmware.ARDUCOPTER, home=HOME, port=0, speedup=10.0,
+        prearm_s=0.5, stream_hz=4.0,
+    )  # fmt: skip
+    srv = server_factory(cfg)
+    h = srv.vehicle(1)
+    g = server_factory.gcs(h.port)
+    hb = g.recv("HEARTBEAT")
+    assert hb.type == mav.MAV_TYPE_QUADROTOR and hb.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    g.recv("SYS_STATUS", 5, lambda m: m.onboard_control_sensors_health & 0x10000000)
+    assert g.long(mav.MAV_CMD_DO_SET_MODE, 1, 4) == mav.MAV_RESULT_ACCEPTED  # GUIDED
+    g.recv("HEARTBEAT", 5, lambda m: m.custom_mode == 4)
+    assert g.long(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == mav.MAV_RESULT_FAILED
+    assert g.long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert g.long(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == mav.MAV_RESULT_ACCEPTED
+    gp = g.recv("GLOBAL_POSITION_INT", 10, lambda m: m.relative_alt >= 4990)
+    assert gp.relative_alt <= 5010
+    assert g.long(43000, 0, 5.0) == mav.MAV_RESULT_UNSUPPORTED  # GUIDED_CHANGE_SPEED
+    g.c.mav.set_position_target_local_ned_send(
+        0, 1, 1, mav.MAV_FRAME_BODY_NED, 1479, 0, 0, 0, 1.2, 0, 0, 0, 0, 0, 0, 0.3
+    )
+    gp = g.recv("GLOBAL_POSITION_INT", 5, lambda m: math.hypot(m.vx, m.vy) > 100)
+    assert math.hypot(gp.vx, gp.vy) == pytest.approx(120, abs=2)
+    assert h.state().turn_rate_rad_s == pytest.approx(0.3)
+    # 3 s (its own time) after the last target it stops and hovers
+    g.recv("GLOBAL_POSITION_INT", 8, lambda m: m.vx == 0 and m.vy == 0)
+    assert h.flying and h.state().alt_m == pytest.approx(5.0, abs=0.01)
