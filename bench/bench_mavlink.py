@@ -31,12 +31,12 @@ def report(name: str, xs_s: list[float]) -> None:
 
 
 def bench_command_ack(n: int) -> None:
-    from bridges.mavlink import AdapterConfig, ArduPlaneAutopilot, GeoHome, LinkConfig
-    from sim.sitl import Firmware, GeoPoint, SitlConfig, SitlServer
+    from bridges.mavlink import AdapterConfig, ArduPlaneAutopilot, GeoPoint, LinkConfig
+    from sim.sitl import Firmware, SitlConfig, SitlServer
     from sim.vehicle import InitialState
     from uavform.types import HoldCommand, VehicleLimits
 
-    home = GeoHome(-35.36, 149.16, 584.0)
+    home = GeoPoint(-35.36, 149.16, 584.0)
     lim = VehicleLimits(15.0, 30.0)
     with SitlServer(
         [
@@ -66,10 +66,10 @@ def bench_command_ack(n: int) -> None:
 
 
 def bench_telemetry(n: int) -> None:
-    from bridges.mavlink import AdapterConfig, ArduRoverAutopilot, GeoHome, LinkConfig
+    from bridges.mavlink import AdapterConfig, ArduRoverAutopilot, GeoPoint, LinkConfig
     from bridges.mavlink.peer import ScriptedVehicle
 
-    home = GeoHome(47.39, 8.54, 488.0)
+    home = GeoPoint(47.39, 8.54, 488.0)
     with ScriptedVehicle("ardurover", home, airborne=True, rate_hz=50.0) as v:
         ap = ArduRoverAutopilot(
             AdapterConfig(
@@ -98,9 +98,9 @@ def bench_telemetry(n: int) -> None:
 def bench_decode(n: int) -> None:
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
-    from bridges.mavlink import GeoHome, LocalFrame, TelemetryDecoder
+    from bridges.mavlink import GeoPoint, LocalFrame, TelemetryDecoder
 
-    d = TelemetryDecoder(LocalFrame(GeoHome(47.39, 8.54, 488.0)))
+    d = TelemetryDecoder(LocalFrame(GeoPoint(47.39, 8.54, 488.0)))
     msgs = []
     for k in range(n):
         msgs.append(m2.MAVLink_attitude_message(k * 20, 0.1, 0.02, 0.5, 0.0, 0.01, 0.1))

@@ -70,6 +70,23 @@ def all_finite(*values: float) -> bool:
         return False
 
 
+@dataclass(frozen=True, slots=True)
+class GeoPoint:
+    """A WGS-84 position: latitude and longitude in degrees, altitude above mean sea level.
+    The home of a local NED frame (bridges.mavlink.geodetic) and a SITL vehicle's position."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not -90.0 <= self.lat_deg <= 90.0:
+            raise InvalidValueError("lat_deg", self.lat_deg, "within [-90, 90] degrees")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise InvalidValueError("lon_deg", self.lon_deg, "within [-180, 180] degrees")
+
+
 class VehicleKind(Enum):
     """What the lower layer is."""
 

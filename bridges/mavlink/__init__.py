@@ -3,9 +3,9 @@ behind :class:`uavform.autopilot.HoldingAutopilot`, telemetry decoding, geodetic
 
 Quick start::
 
-    from bridges.mavlink import AdapterConfig, LinkConfig, GeoHome, connect_autopilot
+    from bridges.mavlink import AdapterConfig, LinkConfig, GeoPoint, connect_autopilot
     ap = connect_autopilot("arduplane", AdapterConfig(LinkConfig("udpout:127.0.0.1:14550"),
-                                                      GeoHome(-35.36, 149.16, 584.0)))
+                                                      GeoPoint(-35.36, 149.16, 584.0)))
     ap.bring_up(HoldCommand(20.0, 0.0, 100.0)); ap.send(HoldCommand(22.0, 0.1, 100.0))
 """
 
@@ -15,7 +15,7 @@ from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
 from bridges.mavlink.arduplane import ArduPlaneAutopilot, PlaneTurnHold
 from bridges.mavlink.ardurover import ArduCopterAutopilot, ArduRoverAutopilot, VelocitySetpoint
 from bridges.mavlink.clock import ClockSync, TimeBase
-from bridges.mavlink.geodetic import GeoHome, LocalFrame
+from bridges.mavlink.geodetic import GeoPoint, LocalFrame
 from bridges.mavlink.link import LinkConfig, MavlinkLink
 from bridges.mavlink.px4 import Px4Autopilot, Px4Frame
 from bridges.mavlink.telemetry import SpeedSource, TelemetryConfig, TelemetryDecoder
@@ -45,7 +45,7 @@ __all__ = [
     "ArduPlaneAutopilot",
     "ArduRoverAutopilot",
     "ClockSync",
-    "GeoHome",
+    "GeoPoint",
     "LinkConfig",
     "LocalFrame",
     "MavlinkAutopilot",

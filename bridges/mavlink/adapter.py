@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 
 from bridges.mavlink.clock import ClockSync
-from bridges.mavlink.geodetic import GeoHome, LocalFrame
+from bridges.mavlink.geodetic import GeoPoint, LocalFrame
 from bridges.mavlink.link import (
     LinkConfig,
     MavlinkLink,
@@ -57,7 +57,7 @@ class AdapterConfig:
     """Settings shared by every adapter (per-firmware extras live in their own classes)."""
 
     link: LinkConfig
-    home: GeoHome
+    home: GeoPoint
     limits: VehicleLimits = field(default_factory=VehicleLimits)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     stream_hz: float = 10.0  # setpoint stream / plane turn-hold update rate

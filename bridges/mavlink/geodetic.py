@@ -15,34 +15,17 @@ Both have exact inverses (round trips tested to < 1 mm).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import pymap3d
 
 from uavform.errors import InvalidValueError
-from uavform.types import require_finite
-
-
-@dataclass(frozen=True, slots=True)
-class GeoHome:
-    """The origin of the local frame: WGS-84 latitude/longitude (deg) and altitude AMSL (m)."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-
-    def __post_init__(self) -> None:
-        require_finite(self)
-        if not -90.0 <= self.lat_deg <= 90.0:
-            raise InvalidValueError("lat_deg", self.lat_deg, "within [-90, 90] degrees")
-        if not -180.0 <= self.lon_deg <= 180.0:
-            raise InvalidValueError("lon_deg", self.lon_deg, "within [-180, 180] degrees")
+from uavform.types import GeoPoint
 
 
 class LocalFrame:
     """Conversions about one home (pymap3d, WGS-84 ellipsoid)."""
 
-    def __init__(self, home: GeoHome) -> None:
+    def __init__(self, home: GeoPoint) -> None:
         self.home = home
 
     def to_ned(

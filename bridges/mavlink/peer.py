@@ -28,7 +28,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bridges.mavlink import units
-from bridges.mavlink.geodetic import GeoHome, LocalFrame
+from bridges.mavlink.geodetic import GeoPoint, LocalFrame
 from uavform.types import wrap_pi
 
 G = 9.80665
@@ -49,7 +49,7 @@ class ScriptedVehicle:
     def __init__(
         self,
         firmware: str,
-        home: GeoHome,
+        home: GeoPoint,
         port: int = 0,
         sysid: int = 1,
         rate_hz: float = 25.0,

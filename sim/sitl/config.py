@@ -9,23 +9,7 @@ from enum import Enum, IntEnum
 from sim.vehicle import InitialState
 from uavform.errors import InvalidValueError
 from uavform.models import HoldingParams
-from uavform.types import VehicleLimits, require_finite
-
-
-@dataclass(frozen=True, slots=True)
-class GeoPoint:
-    """A WGS-84 position: latitude/longitude in degrees, ``alt_m`` above mean sea level."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-
-    def __post_init__(self) -> None:
-        require_finite(self)
-        if not -90.0 <= self.lat_deg <= 90.0:
-            raise InvalidValueError("lat_deg", self.lat_deg, "within [-90, 90] degrees")
-        if not -180.0 <= self.lon_deg <= 180.0:
-            raise InvalidValueError("lon_deg", self.lon_deg, "within [-180, 180] degrees")
+from uavform.types import GeoPoint, VehicleLimits, require_finite
 
 
 class Firmware(Enum):

@@ -380,7 +380,7 @@ class PlaneEmulator(Emulator):
             ):
                 target = c.z
             elif c.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
-                target = c.z - self.cfg.home.alt_m
+                target = c.z - self.cfg.home.alt_amsl_m
             else:
                 return DENIED
             self.g_alt_target = target
@@ -822,7 +822,7 @@ class CopterEmulator(Emulator):
         if not math.isfinite(c.z):
             return DENIED
         if c.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
-            alt = c.z - self.cfg.home.alt_m
+            alt = c.z - self.cfg.home.alt_amsl_m
         else:
             alt = c.z  # GLOBAL_RELATIVE_ALT (COMMAND_LONG): metres above home
         must_navigate = not (math.isfinite(c.param3) and c.param3 != 0.0)

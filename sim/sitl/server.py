@@ -224,7 +224,7 @@ class _Vehicle:
         h = self.cfg.home
 
         def conv(n: float, e: float, d: float) -> tuple[float, float, float]:
-            lat, lon, alt = pymap3d.ned2geodetic(n, e, d, h.lat_deg, h.lon_deg, h.alt_m)
+            lat, lon, alt = pymap3d.ned2geodetic(n, e, d, h.lat_deg, h.lon_deg, h.alt_amsl_m)
             return float(lat), float(lon), float(alt)
 
         g0 = conv(*ned)
@@ -302,7 +302,7 @@ class _Vehicle:
         if mid == HOME_POSITION:
             h = self.cfg.home
             return mav.MAVLink_home_position_message(
-                round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000),
+                round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_amsl_m * 1000),
                 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(emu.t_s * 1e6),
             )  # fmt: skip
         if mid == EXTENDED_SYS_STATE:

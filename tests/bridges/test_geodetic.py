@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bridges.mavlink.geodetic import GeoHome, LocalFrame
+from bridges.mavlink.geodetic import GeoPoint, LocalFrame
 from uavform.errors import InvalidValueError
 
 homes = st.builds(
-    GeoHome, st.floats(-80.0, 80.0), st.floats(-179.0, 179.0), st.floats(-100.0, 3000.0)
+    GeoPoint, st.floats(-80.0, 80.0), st.floats(-179.0, 179.0), st.floats(-100.0, 3000.0)
 )
 offsets = st.floats(-20_000.0, 20_000.0)
 
@@ -36,7 +36,7 @@ def test_local_round_trip(home, n, e, alt):
 
 def test_against_independent_small_offset_formula():
     # 1e-4 deg north at the equator is 11.0574 m (WGS-84 meridian radius 6335439 m)
-    f = LocalFrame(GeoHome(0.0, 10.0, 0.0))
+    f = LocalFrame(GeoPoint(0.0, 10.0, 0.0))
     n, e, alt = f.to_local(1e-4, 10.0, 0.0)
     assert math.isclose(n, 6335439.327 * math.radians(1e-4), rel_tol=1e-5)
     assert abs(e) < 1e-6 and alt == 0.0
@@ -47,8 +47,8 @@ def test_against_independent_small_offset_formula():
 
 def test_home_validation():
     with pytest.raises(InvalidValueError, match="lat_deg"):
-        GeoHome(91.0, 0.0, 0.0)
+        GeoPoint(91.0, 0.0, 0.0)
     with pytest.raises(InvalidValueError, match="lon_deg"):
-        GeoHome(0.0, 181.0, 0.0)
+        GeoPoint(0.0, 181.0, 0.0)
     with pytest.raises(InvalidValueError, match="alt_amsl_m"):
-        GeoHome(0.0, 0.0, float("nan"))
+        GeoPoint(0.0, 0.0, float("nan"))

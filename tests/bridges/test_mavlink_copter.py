@@ -9,7 +9,7 @@ import pytest
 from bridges.mavlink import (
     AdapterConfig,
     ArduCopterAutopilot,
-    GeoHome,
+    GeoPoint,
     LinkConfig,
     SpeedSource,
     TelemetryConfig,
@@ -23,7 +23,7 @@ from uavform.types import HoldCommand, VehicleLimits
 sitl = pytest.importorskip("sim.sitl")
 pytestmark = pytest.mark.mavlink
 
-HOME = GeoHome(-35.363262, 149.165237, 584.0)
+HOME = GeoPoint(-35.363262, 149.165237, 584.0)
 LIMITS = VehicleLimits(
     min_speed_mps=-5.0,
     max_speed_mps=8.0,

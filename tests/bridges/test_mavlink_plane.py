@@ -11,7 +11,7 @@ import pytest
 from bridges.mavlink import (
     AdapterConfig,
     ArduPlaneAutopilot,
-    GeoHome,
+    GeoPoint,
     LinkConfig,
     PlaneTurnHold,
     TelemetryConfig,
@@ -25,7 +25,7 @@ from uavform.types import HoldCommand, VehicleLimits
 sitl = pytest.importorskip("sim.sitl")
 pytestmark = pytest.mark.mavlink
 
-HOME = GeoHome(-35.363262, 149.165237, 584.0)
+HOME = GeoPoint(-35.363262, 149.165237, 584.0)
 GEO = sitl.GeoPoint(HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m)
 LIMITS = VehicleLimits(min_speed_mps=15.0, max_speed_mps=30.0, max_turn_rate_rad_s=0.5)
 TURN = PlaneTurnHold(turn_gain=0.75, eas2tas=1.07)  # the SITL's PlantParams

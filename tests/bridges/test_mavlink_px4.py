@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from bridges.mavlink import AdapterConfig, GeoHome, LinkConfig, Px4Autopilot, Px4Frame
+from bridges.mavlink import AdapterConfig, GeoPoint, LinkConfig, Px4Autopilot, Px4Frame
 from bridges.mavlink.peer import ScriptedVehicle
 from bridges.mavlink.px4 import PX4_OFFBOARD_CUSTOM_MODE, Px4FixedWingLoops, euler_to_quaternion
 from uavform.autopilot import AutopilotMode
@@ -14,7 +14,7 @@ from uavform.errors import CommandRejectedError, InvalidValueError
 from uavform.types import HoldCommand, VehicleLimits
 
 pytestmark = pytest.mark.mavlink
-HOME = GeoHome(47.397742, 8.545594, 488.0)
+HOME = GeoPoint(47.397742, 8.545594, 488.0)
 LIMITS = VehicleLimits(min_speed_mps=-3.0, max_speed_mps=5.0, max_turn_rate_rad_s=1.0)
 
 

@@ -5,7 +5,7 @@ import pytest
 from bridges.mavlink import (
     AdapterConfig,
     ArduRoverAutopilot,
-    GeoHome,
+    GeoPoint,
     LinkConfig,
     SpeedSource,
     TelemetryConfig,
@@ -19,7 +19,7 @@ from uavform.types import HoldCommand, VehicleLimits
 sitl = pytest.importorskip("sim.sitl")
 pytestmark = pytest.mark.mavlink
 
-HOME = GeoHome(47.397742, 8.545594, 488.0)
+HOME = GeoPoint(47.397742, 8.545594, 488.0)
 LIMITS = VehicleLimits(min_speed_mps=-2.0, max_speed_mps=3.0, max_turn_rate_rad_s=1.0)
 
 

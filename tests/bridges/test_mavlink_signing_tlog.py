@@ -8,14 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from bridges.mavlink import AdapterConfig, ArduPlaneAutopilot, GeoHome, LinkConfig
+from bridges.mavlink import AdapterConfig, ArduPlaneAutopilot, GeoPoint, LinkConfig
 from bridges.mavlink.signing import load_signing_key, parse_signing_key
 from uavform.errors import ConfigError, LinkError
 from uavform.types import HoldCommand, VehicleLimits
 
 sitl = pytest.importorskip("sim.sitl")
 pytestmark = pytest.mark.mavlink
-HOME = GeoHome(-35.363262, 149.165237, 584.0)
+HOME = GeoPoint(-35.363262, 149.165237, 584.0)
 KEY = bytes(range(1, 33))
 
 

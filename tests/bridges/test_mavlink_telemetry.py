@@ -8,7 +8,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 
 from bridges.mavlink import units
 from bridges.mavlink.clock import ClockSync, TimeBase
-from bridges.mavlink.geodetic import GeoHome, LocalFrame
+from bridges.mavlink.geodetic import GeoPoint, LocalFrame
 from bridges.mavlink.telemetry import (
     PositionSource,
     SpeedSource,
@@ -16,7 +16,7 @@ from bridges.mavlink.telemetry import (
     TelemetryDecoder,
 )
 
-HOME = GeoHome(-35.363262, 149.165237, 584.0)
+HOME = GeoPoint(-35.363262, 149.165237, 584.0)
 FRAME = LocalFrame(HOME)
 
 

@@ -129,7 +129,7 @@ def test_command_long_altitude_is_relative_to_home_and_int_frames() -> None:
     assert c.frame == mav.MAV_FRAME_GLOBAL_RELATIVE_ALT and c.z == 130.0
     assert emu.handle_command(c) == ACCEPTED
     assert emu.g_alt_target == 130.0
-    amsl = cmd(43001, frame=mav.MAV_FRAME_GLOBAL, z=HOME.alt_m + 90.0)
+    amsl = cmd(43001, frame=mav.MAV_FRAME_GLOBAL, z=HOME.alt_amsl_m + 90.0)
     assert emu.handle_command(amsl) == ACCEPTED
     assert emu.g_alt_target == pytest.approx(90.0)
     run(emu, 40.0)

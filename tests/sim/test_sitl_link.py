@@ -111,11 +111,11 @@ def test_heartbeat_and_telemetry_contents_and_units(server_factory) -> None:
     lp = g.recv("LOCAL_POSITION_NED", cond=lambda m: m.time_boot_ms == gp.time_boot_ms)
     # degE7 / mm of GLOBAL_POSITION_INT and metres of LOCAL_POSITION_NED agree (pymap3d)
     n, e, d = pymap3d.geodetic2ned(
-        gp.lat * 1e-7, gp.lon * 1e-7, gp.alt * 1e-3, HOME.lat_deg, HOME.lon_deg, HOME.alt_m
+        gp.lat * 1e-7, gp.lon * 1e-7, gp.alt * 1e-3, HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m
     )
     assert (n, e, d) == pytest.approx((lp.x, lp.y, lp.z), abs=0.02)
     assert gp.relative_alt == pytest.approx(-lp.z * 1000, abs=1)
-    assert gp.alt - gp.relative_alt == pytest.approx(HOME.alt_m * 1000, abs=1)
+    assert gp.alt - gp.relative_alt == pytest.approx(HOME.alt_amsl_m * 1000, abs=1)
     assert (gp.vx, gp.vy, gp.vz) == pytest.approx((lp.vx * 100, lp.vy * 100, lp.vz * 100), abs=1)
     v = math.hypot(gp.vx, gp.vy) / 100.0  # cm/s → m/s: true airspeed over ground
     assert 1.07 * 21.5 < v < 1.07 * 24.0
@@ -124,7 +124,7 @@ def test_heartbeat_and_telemetry_contents_and_units(server_factory) -> None:
     assert abs(att.yaw - h.state().heading_rad) < 0.2 and abs(att.roll) < 1.25 * math.radians(45)
     hud = g.recv("VFR_HUD")
     assert hud.airspeed == pytest.approx(hud.groundspeed / 1.07, rel=0.03)
-    assert hud.alt == pytest.approx(HOME.alt_m + 120.0, abs=3.0)
+    assert hud.alt == pytest.approx(HOME.alt_amsl_m + 120.0, abs=3.0)
     gps = g.recv("GPS_RAW_INT")
     assert gps.fix_type >= 3 and gps.satellites_visible > 0
     ss = g.recv("SYS_STATUS")
@@ -169,7 +169,7 @@ def test_guided_commands_int_and_long(server_factory) -> None:
     # altitude as COMMAND_LONG: param7 relative to home
     assert g.long(43001, 0, 0, 0, 0, 0, 0, 140.0) == mav.MAV_RESULT_ACCEPTED
     # the same in COMMAND_INT with an AMSL frame
-    assert g.int_(43001, z=HOME.alt_m + 140.0, frame=0) == mav.MAV_RESULT_ACCEPTED
+    assert g.int_(43001, z=HOME.alt_amsl_m + 140.0, frame=0) == mav.MAV_RESULT_ACCEPTED
     assert g.long(43001, 0, 0, 0, 0, 0, 0, 0.0) == mav.MAV_RESULT_DENIED
     assert g.long(43000, 0, 28.0) == mav.MAV_RESULT_ACCEPTED
     ok = srv.wait_for(

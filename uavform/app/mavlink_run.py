@@ -474,7 +474,7 @@ def run_mavlink(
 ) -> MavlinkRunResult:
     """Run ``scenario`` over MAVLink (module docstring); every child process is stopped and
     reaped before this returns or raises."""
-    from bridges.mavlink import GeoHome
+    from bridges.mavlink import GeoPoint
 
     say = note or (lambda _text: None)
     check_mavlink_scenario(scenario)
@@ -489,7 +489,7 @@ def run_mavlink(
         raise InvalidValueError(
             "--speedup", speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for a {dt:g} s period"
         )
-    home = GeoHome(*options.home)
+    home = GeoPoint(*options.home)
     vehicles: dict[str, LinkedVehicle] = {}
     sitls: list[SitlProcess] = []
     try:
