@@ -102,6 +102,20 @@ class LeaderPlan:
     dt_s: float
 
 
+class SettingsController:
+    """Base of controllers that hold only settings: ``Controller(settings=None)`` (None =
+    the defaults of ``settings_type``) and, unless overridden, ``reset() -> None`` (no
+    memory)."""
+
+    settings_type: ClassVar[type]
+
+    def __init__(self, settings: Any = None) -> None:
+        self.settings = self.settings_type() if settings is None else settings
+
+    def reset(self) -> Any:
+        return None
+
+
 @runtime_checkable
 class Controller(Protocol):
     """The common controller contract (see module docstring)."""

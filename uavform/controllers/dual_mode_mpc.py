@@ -67,7 +67,14 @@ from uavform.controllers._dmpc_model import (
     unicycle_step,
 )
 from uavform.controllers._dmpc_solver import solve_lm
-from uavform.controllers.base import ControllerStep, Event, LeaderPlan, OutputKind, VelocityInput
+from uavform.controllers.base import (
+    ControllerStep,
+    Event,
+    LeaderPlan,
+    OutputKind,
+    SettingsController,
+    VelocityInput,
+)
 from uavform.controllers.robust import RobustController, RobustSettings
 from uavform.controllers.sbc import sbc_law
 from uavform.errors import InvalidValueError
@@ -268,7 +275,7 @@ def solve(
     return SolveResult(pairs, status, j, nit, term)
 
 
-class DualModeMPC:
+class DualModeMPC(SettingsController):
     """One follower's dual-mode MPC (§5.3); ``leader`` is a :class:`LeaderPlan`, the set
     point a :class:`LeaderFrameOffset` F^d_ij = [Δx, Δy] (a ``FormationSetpoint`` [l, η]
     is converted).  Output: ``VelocityInput`` in U."""
@@ -277,8 +284,11 @@ class DualModeMPC:
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
     name: ClassVar[str] = "DMPC"
 
+    settings_type = DualModeSettings
+    settings: DualModeSettings
+
     def __init__(self, settings: DualModeSettings | None = None) -> None:
-        self.settings = settings or DualModeSettings()
+        super().__init__(settings)
         self._robust = RobustController(self.settings.robust)
 
     def reset(self) -> DualModeMemory:

@@ -7,7 +7,13 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from uavform.controllers._formation import Guards, check_gains, g_solve, measure, s_terms
-from uavform.controllers.base import ControllerStep, Event, ExtendedInput, OutputKind
+from uavform.controllers.base import (
+    ControllerStep,
+    Event,
+    ExtendedInput,
+    OutputKind,
+    SettingsController,
+)
 from uavform.types import FormationSetpoint, VehicleState
 
 
@@ -23,7 +29,7 @@ class FeedbackLinearizationSettings:
         check_gains(k1=self.k1, k2=self.k2)
 
 
-class FeedbackLinearizationController:
+class FeedbackLinearizationController(SettingsController):
     """C1 (4.15): u_k = g⁻¹(·)(-F̈^d + S - K ė - e), so that ë = -K ė - e (4.16).
 
     Reconstruction: the extraction prints (4.15) as ``-F djk + S -Ke- e`` and (4.16) as
@@ -37,11 +43,8 @@ class FeedbackLinearizationController:
     setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C1"
 
-    def __init__(self, settings: FeedbackLinearizationSettings | None = None) -> None:
-        self.settings = settings or FeedbackLinearizationSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = FeedbackLinearizationSettings
+    settings: FeedbackLinearizationSettings
 
     def step(
         self,

@@ -78,6 +78,7 @@ from uavform.controllers.base import (
     Event,
     LeaderPlan,
     OutputKind,
+    SettingsController,
     VelocityInput,
 )
 from uavform.controllers.tracking import (
@@ -255,7 +256,7 @@ class FscMpcMemory:
     warm: tuple[float, ...]
 
 
-class FscMpcController:
+class FscMpcController(SettingsController):
     """FSC-MPC (6.15) for a unicycle tracking (or stabilizing at) a reference robot.
 
     ``leader`` is the reference robot's :class:`LeaderPlan` (its state and planned inputs,
@@ -267,8 +268,8 @@ class FscMpcController:
     leader_input: ClassVar[type] = LeaderPlan
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
-    def __init__(self, settings: FscMpcSettings | None = None) -> None:
-        self.settings = settings or FscMpcSettings()
+    settings_type = FscMpcSettings
+    settings: FscMpcSettings
 
     def reset(self) -> FscMpcMemory:
         """Step 0: u(i; 0) = 0."""

@@ -22,7 +22,7 @@ from uavform.controllers._formation import (
     measure,
     vk_squared_term,
 )
-from uavform.controllers.base import ControllerStep, OutputKind
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
 from uavform.types import FormationSetpoint, Pose, VehicleState, wrap_pi
@@ -119,7 +119,7 @@ class RobustSettings:
         )
 
 
-class RobustController:
+class RobustController(SettingsController):
     """C3 (4.30): u_k = g⁻¹(·)(-F̈^d + [sin²γ/l, 2 cos γ sin γ / l²]ᵀ V_k² - 2Kė - K²e - β1 s(e)),
     giving ṙ = Ω - Kr - β1 s(e) (4.31) with Ω the bounded leader terms."""
 
@@ -128,11 +128,8 @@ class RobustController:
     setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C3"
 
-    def __init__(self, settings: RobustSettings | None = None) -> None:
-        self.settings = settings or RobustSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = RobustSettings
+    settings: RobustSettings
 
     def step(
         self,

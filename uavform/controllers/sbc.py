@@ -31,7 +31,13 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from uavform.controllers._dmpc_model import InputBox
-from uavform.controllers.base import ControllerStep, Event, OutputKind, VelocityInput
+from uavform.controllers.base import (
+    ControllerStep,
+    Event,
+    OutputKind,
+    SettingsController,
+    VelocityInput,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import FormationSetpoint, VehicleState, require_finite, wrap_2pi, wrap_pi
 
@@ -109,7 +115,7 @@ def sbc_law(
     return SBCTerms(v, w, rng, eta, gamma)
 
 
-class SBCController:
+class SBCController(SettingsController):
     """Separation-bearing controller (5.9)-(5.10); output ``VelocityInput`` clipped to U.
 
     The set point (l^d, η^d) is that of the controlled point P_j (see module docstring).
@@ -119,11 +125,8 @@ class SBCController:
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
     name: ClassVar[str] = "SBC"
 
-    def __init__(self, settings: SBCSettings | None = None) -> None:
-        self.settings = settings or SBCSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = SBCSettings
+    settings: SBCSettings
 
     def step(
         self,

@@ -14,7 +14,7 @@ from uavform.controllers._formation import (
     measure,
     sliding_terms,
 )
-from uavform.controllers.base import ControllerStep, OutputKind
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
 from uavform.types import FormationSetpoint, VehicleState
@@ -53,7 +53,7 @@ class SlidingModeSettings:
         )
 
 
-class SlidingModeController:
+class SlidingModeController(SettingsController):
     """C2 (4.24): u_k = g⁻¹(·)[-F̈^d + (∂g1/∂γ η̇ + ∂g1/∂l l̇)V_k - f1 ϖ_j - f2 ϖ̇_j
     - Kė - φ(r)], r = ė + Ke (4.22), giving ṙ = -φ(r) (4.27).
 
@@ -65,11 +65,8 @@ class SlidingModeController:
     setpoint_input: ClassVar[type] = FormationSetpoint
     name: ClassVar[str] = "C2"
 
-    def __init__(self, settings: SlidingModeSettings | None = None) -> None:
-        self.settings = settings or SlidingModeSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = SlidingModeSettings
+    settings: SlidingModeSettings
 
     def step(
         self,

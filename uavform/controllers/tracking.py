@@ -32,7 +32,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from uavform.controllers.base import ControllerStep, OutputKind, VelocityInput
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController, VelocityInput
 from uavform.errors import InvalidValueError
 from uavform.types import LeaderFrameOffset, VehicleState, wrap_pi
 
@@ -187,18 +187,15 @@ class KanayamaSettings:
             _positive(name, getattr(self, name))
 
 
-class KanayamaController:
+class KanayamaController(SettingsController):
     """Kanayama's tracking law (6.21):
     v = v_r cos θ_e + K_x x_e,  ω = ω_r + v_r (K_y y_e + K_θ sin θ_e)."""
 
     leader_input: ClassVar[type[VehicleState]] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
-    def __init__(self, settings: KanayamaSettings | None = None) -> None:
-        self.settings = settings or KanayamaSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = KanayamaSettings
+    settings: KanayamaSettings
 
     def step(
         self,
@@ -230,7 +227,7 @@ class SamsonSettings:
             _positive(name, getattr(self, name))
 
 
-class SamsonController:
+class SamsonController(SettingsController):
     """Samson's tracking law (6.22):
     v = v_r cos θ_e + K_1 x_e,  ω = ω_r + K_2 v_r (sin θ_e / θ_e) y_e + K_3 θ_e
     (sin θ_e / θ_e → 1 at θ_e = 0)."""
@@ -238,11 +235,8 @@ class SamsonController:
     leader_input: ClassVar[type[VehicleState]] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
-    def __init__(self, settings: SamsonSettings | None = None) -> None:
-        self.settings = settings or SamsonSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = SamsonSettings
+    settings: SamsonSettings
 
     def step(
         self,
@@ -274,7 +268,7 @@ class AicardiSettings:
             _positive(name, getattr(self, name))
 
 
-class AicardiController:
+class AicardiController(SettingsController):
     """Aicardi's stabilization law (6.23) in the polar coordinates (6.8) of the robot
     relative to the goal pose (the reference robot's pose, its velocity ignored):
 
@@ -286,11 +280,8 @@ class AicardiController:
     leader_input: ClassVar[type[VehicleState]] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
-    def __init__(self, settings: AicardiSettings | None = None) -> None:
-        self.settings = settings or AicardiSettings()
-
-    def reset(self) -> None:
-        return None
+    settings_type = AicardiSettings
+    settings: AicardiSettings
 
     def step(
         self,
