@@ -30,25 +30,10 @@ from uavform.app import config
 from uavform.app.mavlink_run import MavlinkRunOptions, run_mavlink
 from uavform.app.runner import run
 
-SCENARIOS = {"C1": "ch4_c1_circle", "C2": "ch4_c2_turns", "C3": "ch4_c3_turns"}
-VARIANTS: dict[str, tuple[str, list[str]]] = {
-    "C1": ("C1", []),
-    "C2": ("C2", []),
-    "C3": ("C3", []),
-    "C3w": ("C3", ["formation.wing.controller.settings.switching_width=2.5"]),
-    # with the agent's dead-time compensation (uavform/prediction.py), d̂ = 0.3 s as in
-    # bench/margins.py
-    "C1p": ("C1", ["formation.wing.controller.hold.dead_time_s=0.3"]),
-    "C2p": ("C2", ["formation.wing.controller.hold.dead_time_s=0.3"]),
-    "C3p": ("C3", ["formation.wing.controller.hold.dead_time_s=0.3"]),
-    "C3wp": (
-        "C3",
-        [
-            "formation.wing.controller.settings.switching_width=2.5",
-            "formation.wing.controller.hold.dead_time_s=0.3",
-        ],
-    ),
-}
+# the same scenarios and variants as the in-process margins study
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from margins import SCENARIOS, VARIANTS
+
 #: where "through the turns, after the initial transient" starts
 TURNS_FROM_S = {"C1": 20.0, "C2": 30.0, "C3": 30.0}
 TAIL_S = 20.0
