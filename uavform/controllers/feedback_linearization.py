@@ -6,7 +6,14 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from uavform.controllers._formation import Guards, check_gains, g_solve, measure, s_terms
+from uavform.controllers._formation import (
+    Guards,
+    check_gains,
+    formation_rates,
+    g_solve,
+    measure,
+    s_terms,
+)
 from uavform.controllers.base import (
     ControllerStep,
     Event,
@@ -57,8 +64,7 @@ class FeedbackLinearizationController(SettingsController):
         st = self.settings
         l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        ldot = v * math.cos(gam) - vj * math.cos(eta)
-        etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
+        ldot, etadot = formation_rates(l, eta, gam, v, vj, wj)  # (4.9)
         ed1 = setpoint.range_rate_mps - ldot
         ed2 = setpoint.bearing_rate_rad_s - etadot
         s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)

@@ -10,6 +10,7 @@ from uavform.controllers._formation import (
     Guards,
     Switching,
     check_gains,
+    formation_rates,
     g_solve,
     measure,
     sliding_terms,
@@ -79,8 +80,7 @@ class SlidingModeController(SettingsController):
         st = self.settings
         l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        ldot = v * math.cos(gam) - vj * math.cos(eta)
-        etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
+        ldot, etadot = formation_rates(l, eta, gam, v, vj, wj)  # (4.9)
         ed1 = setpoint.range_rate_mps - ldot
         ed2 = setpoint.bearing_rate_rad_s - etadot
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
