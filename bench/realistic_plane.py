@@ -6,7 +6,11 @@ SITL over MAVLink, with the ideal plant and lockstep for comparison.
                                     [--plants realistic,ideal,lockstep]
 
 Variants: C1, C2, C3 with the thesis gains, C3w (arctan boundary layer 2.5), and each with
-the agent's dead-time compensation (``p``: ``hold.dead_time_s = 0.3``).  Each variant
+the agent's dead-time compensation (``p``: ``hold.dead_time_s = 0.3``); ``...cal``: the hold
+mapping calibrated to the realistic plant (CALIBRATION below: measured turn lag and dead
+time, TECS speed-rate limits); ``C1t...``: C1 on the §4.4.2 turns scenario; ``C1tk4cal``
+(``C1k4cal`` on the circle): C1 with K = diag(4, 2), an overdamped range channel;
+``C2k05cal`` / ``C3k05cal``: C2 / C3 with a slow bearing channel (docs/mavlink.md).  Each variant
 flies its thesis §4.4 scenario (C1: circle, 60 s; C2, C3: three turns, 200 s)
 at δT = 0.1 s (what MAVLink carries: telemetry ≤ 25 Hz) via ``uavform simulate --via
 mavlink`` in-process (every vehicle a SITL process), and the same scenario in lockstep at
@@ -36,6 +40,58 @@ from margins import SCENARIOS, VARIANTS
 
 #: where "through the turns, after the initial transient" starts
 TURNS_FROM_S = {"C1": 20.0, "C2": 30.0, "C3": 30.0}
+#: the hold mapping told what the realistic plant does (docs/mavlink.md, "Calibrating")
+CALIBRATION = [
+    "formation.wing.controller.hold.tau_turn_s=0.12",
+    "formation.wing.controller.hold.dead_time_s=0.4",
+    "formation.wing.controller.hold.max_accel_mps2=1.2",
+    "formation.wing.controller.hold.max_decel_mps2=0.8",
+    "formation.wing.controller.hold.tau_speed_s=0.5",
+]
+_C1_ON_TURNS = ["formation.wing.controller.type=C1", "formation.wing.controller.settings={}"]
+#: name -> (scenario of controller, overrides) for variants beyond bench/margins.py's
+EXTRA_VARIANTS: dict[str, tuple[str, list[str]]] = {
+    "C1cal": ("C1", CALIBRATION),
+    "C1k4cal": ("C1", ["formation.wing.controller.settings={k1=4.0,k2=2.0}", *CALIBRATION]),
+    "C2cal": ("C2", CALIBRATION),
+    "C3wcal": ("C3", ["formation.wing.controller.settings.switching_width=2.5", *CALIBRATION]),
+    "C1tcal": ("C2", [*_C1_ON_TURNS, *CALIBRATION]),
+    "C1tk4cal": (
+        "C2",
+        [
+            "formation.wing.controller.type=C1",
+            "formation.wing.controller.settings={k1=4.0,k2=2.0}",
+            *CALIBRATION,
+        ],
+    ),
+    "C1tk83cal": (
+        "C2",
+        [
+            "formation.wing.controller.type=C1",
+            "formation.wing.controller.settings={k1=8.0,k2=3.0}",
+            *CALIBRATION,
+        ],
+    ),
+    # slower bearing channel (k2 = 0.5) and a softer switching term
+    "C2k05cal": (
+        "C2",
+        [
+            "formation.wing.controller.settings.k2=0.5",
+            "formation.wing.controller.settings.switching_gain=0.25",
+            *CALIBRATION,
+        ],
+    ),
+    "C3k05cal": (
+        "C3",
+        [
+            "formation.wing.controller.settings.k2=0.5",
+            "formation.wing.controller.settings.beta2=1.0",
+            "formation.wing.controller.settings.switching_width=5.0",
+            *CALIBRATION,
+        ],
+    ),
+}
+ALL_VARIANTS = {**VARIANTS, **EXTRA_VARIANTS}
 TAIL_S = 20.0
 PERIOD = ["scenario.control_period_s=0.1"]
 
@@ -64,7 +120,7 @@ def metrics(rows: list[tuple[Any, ...]], summary: Any, duration_s: float, turns_
 
 
 def one(variant: str, mode: str, speedup: float) -> dict[str, Any]:
-    controller, extra = VARIANTS[variant]
+    controller, extra = ALL_VARIANTS[variant]
     sc = config.load(config.resolve(SCENARIOS[controller]), [*PERIOD, *extra])
     t0 = time.perf_counter()
     if mode == "lockstep":
@@ -91,7 +147,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--out", default="runs/realistic_plane")
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default=",".join(VARIANTS))  # any of ALL_VARIANTS
     ap.add_argument("--plants", default="realistic,ideal,lockstep")
     args = ap.parse_args()
     results: dict[str, dict[str, Any]] = {}
@@ -102,7 +158,7 @@ def main() -> None:
             results[v][mode] = r
             print(v, mode, json.dumps(r), file=sys.stderr, flush=True)
     head = (
-        f"{'ctrl':5s} {'plant':9s} {'final e_l':>10s} {'final e_η':>10s} {'tail e_l':>9s} "
+        f"{'ctrl':8s} {'plant':9s} {'final e_l':>10s} {'final e_η':>10s} {'tail e_l':>9s} "
         f"{'tail e_η':>9s} {'turns e_l':>9s} {'turns e_η':>9s} {'settle':>7s} {'sat':>5s}"
     )
     print(head)
@@ -110,7 +166,7 @@ def main() -> None:
     for v, by_mode in results.items():
         for mode, r in by_mode.items():
             print(
-                f"{v:5s} {mode:9s} {fmt(r['final_range_error_m'], '10.3f')} "
+                f"{v:8s} {mode:9s} {fmt(r['final_range_error_m'], '10.3f')} "
                 f"{fmt(r['final_bearing_error_rad'], '10.4f')} "
                 f"{fmt(r['tail_max_range_error_m'], '9.2f')} "
                 f"{fmt(r['tail_max_bearing_error_rad'], '9.4f')} "

@@ -6,6 +6,19 @@ Speed and altitude: ``MAV_CMD_GUIDED_CHANGE_SPEED`` (p1 = 0 airspeed, p2 = V_c, 
 a non-zero p3 makes the firmware crawl), sent when they change, after GUIDED is confirmed
 (entering GUIDED resets them) and refreshed every ``refresh_s``.
 
+The speed ArduPlane holds is *airspeed* (EAS); V in (4.2)-(4.3) is the speed along the
+path.  When the adapter's state speed is ground speed (``SpeedSource.GROUNDSPEED`` /
+``SIGNED_GROUNDSPEED``, what ``uavform simulate --via mavlink`` uses) V_c is converted to
+the airspeed that flies it, EAS_c = V_c · ρ̂, with ρ̂ = airspeed / ground speed measured
+from VFR_HUD and low-passed over ``speed_ratio_tau_s`` of vehicle time (no wind: ρ̂ =
+1/EAS2TAS, 1/1.07 on the realistic SITL), then clipped to the airspeed limits (the firmware
+refuses others).  Without it the plane flies EAS2TAS × V_c: a 7 % speed gain error that the
+dynamic extension's integrator does not see (it integrates V̇ open loop) and the dead-time
+predictor turns into a steady formation offset (1-4.5 m for C1's k₁ = 2-8).  In wind ρ̂ also
+holds the headwind component, so the ground-speed hold changes airspeed as the plane turns
+through the wind (lagged by τ, within TECS's rate limits).  With the airspeed as state speed
+(the default) V_c is sent as it is.
+
 Turn rate — ArduPlane has no turn-rate input.  Its GUIDED heading controller computes a bank
 demand φ_d = PID(ψ_target − ψ) and clips it to φ_max = atan(p3 / g), where p3 is the
 lateral-acceleration limit of ``MAV_CMD_GUIDED_CHANGE_HEADING``.  The adapter streams, at
@@ -22,9 +35,12 @@ coordinated turn then gives ψ̇ = k g tan φ / V = ω_c; ``turn_gain`` k is the
 damped second-order mode, which a first-order hold ω̇ = (ω_c − ω)/τ_ω (4.3) approximates
 (tests/bridges/test_mavlink_plane.py identifies dead time, τ and gain against the SITL).
 ω_c = 0 sends ψ_target = ψ with the 0.05 m/s² floor: wings level, heading free (a turn-rate
-hold, not a heading hold).  The alternative — SET_ATTITUDE_TARGET roll streaming — was not
-chosen because ArduPlane then also takes pitch and throttle from the message, bypassing
-TECS (our speed and altitude holds).
+hold, not a heading hold).  The target jumps by 2·lead when ω_c changes sign, but the bank
+demand sgn(ω_c)·atan(V|ω_c|/(k g)) is continuous through ω_c = 0 (measured: |ω| ≤ 0.003
+rad/s in straight flight with ω_c changing sign continually, docs/mavlink.md).  The
+alternative — SET_ATTITUDE_TARGET roll streaming — was not chosen because ArduPlane then
+also takes pitch and throttle from the message, bypassing TECS (our speed and altitude
+holds).
 """
 
 from __future__ import annotations
@@ -35,6 +51,7 @@ from dataclasses import dataclass
 
 from bridges.mavlink import units
 from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
+from bridges.mavlink.telemetry import SpeedSource
 from uavform.errors import InvalidValueError
 from uavform.types import HoldCommand, Saturation, wrap_pi
 
@@ -67,6 +84,7 @@ class PlaneTurnHold:
     eas2tas: float = 1.0
     min_alt_m: float = 10.0  # altitude targets are kept >= this (0 and -1 are refused)
     refresh_s: float = 1.0  # re-send speed/altitude targets this often
+    speed_ratio_tau_s: float = 2.0  # low-pass of airspeed / ground speed (vehicle time)
 
     def __post_init__(self) -> None:
         if not 0.2 <= self.lead_rad <= 2.5:
@@ -75,6 +93,10 @@ class PlaneTurnHold:
             raise InvalidValueError("turn_gain", self.turn_gain, "within [0.1, 2.0]")
         if not 0.5 <= self.eas2tas <= 3.0:
             raise InvalidValueError("eas2tas", self.eas2tas, "within [0.5, 3.0]")
+        if not (math.isfinite(self.speed_ratio_tau_s) and self.speed_ratio_tau_s > 0.0):
+            raise InvalidValueError(
+                "speed_ratio_tau_s", self.speed_ratio_tau_s, "a finite number > 0 s"
+            )
 
     def heading_target(self, heading_rad: float, speed_eas_mps: float, turn_rate_rad_s: float):
         """(ψ_target in [0, 360) deg, lateral-acceleration limit p3 m/s²) for ω_c."""
@@ -98,12 +120,50 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
     firmware_name = "ArduPlane"
 
     def __init__(self, config: AdapterConfig, turn: PlaneTurnHold | None = None) -> None:
-        super().__init__(config)
+        # set before the base class starts the link's reader thread (it calls _on_message)
         self.turn = turn or PlaneTurnHold()
+        self._ratio: float | None = None  # ρ̂ = airspeed / ground speed
+        self._ratio_t: float | None = None
+        self._ground_speed_state = config.telemetry.speed_source is not SpeedSource.AIRSPEED
+        super().__init__(config)
         self._sent_speed: float | None = None
         self._sent_alt: float | None = None
         self._sent_at = 0.0
         self.last_heading_cmd: tuple[float, float] | None = None
+
+    @property
+    def airspeed_per_ground_speed(self) -> float | None:
+        """ρ̂ (None until VFR_HUD has reported both speeds above 5 m/s)."""
+        return self._ratio
+
+    def airspeed_command(self, speed_mps: float) -> float:
+        """The airspeed sent for the hold command's V_c (module docstring)."""
+        lim = self.config.limits
+        eas = speed_mps
+        if self._ground_speed_state and self._ratio is not None:
+            eas = speed_mps * self._ratio
+        return min(max(eas, lim.min_speed_mps), lim.max_speed_mps)
+
+    def _on_message(self, msg, local_s: float) -> None:
+        super()._on_message(msg, local_s)
+        if msg.get_type() == "VFR_HUD":
+            self._update_ratio(msg.airspeed, msg.groundspeed)
+
+    def _update_ratio(self, air_mps: float, ground_mps: float) -> None:
+        """Low-pass ρ̂ = air / ground over ``speed_ratio_tau_s`` of vehicle time."""
+        if not (math.isfinite(air_mps) and math.isfinite(ground_mps)):
+            return
+        if air_mps < 5.0 or ground_mps < 5.0:
+            return
+        r = min(max(air_mps / ground_mps, 0.5), 2.0)
+        st = self._state
+        t = st.t_s if st is not None else None
+        if self._ratio is None or t is None or self._ratio_t is None:
+            self._ratio, self._ratio_t = r, t
+            return
+        dt = max(t - self._ratio_t, 0.0)
+        self._ratio += (r - self._ratio) * min(1.0, dt / self.turn.speed_ratio_tau_s)
+        self._ratio_t = t
 
     def needs_airspeed(self) -> bool:
         return True
@@ -149,9 +209,10 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
     def _emit(self, cmd: HoldCommand, full: bool) -> None:
         now = time.monotonic()
         refresh = full or now - self._sent_at >= self.turn.refresh_s
-        if refresh or self._sent_speed is None or abs(cmd.speed_mps - self._sent_speed) > 1e-3:
-            self.change_speed(cmd.speed_mps, wait=False)
-            self._sent_speed = cmd.speed_mps
+        eas = self.airspeed_command(cmd.speed_mps)
+        if refresh or self._sent_speed is None or abs(eas - self._sent_speed) > 1e-3:
+            self.change_speed(eas, wait=False)
+            self._sent_speed = eas
         if refresh or self._sent_alt is None or abs(cmd.alt_m - self._sent_alt) > 1e-3:
             self.change_altitude(cmd.alt_m, wait=False)
             self._sent_alt = cmd.alt_m

@@ -166,3 +166,21 @@ def test_dead_time_compensation(controller):
     assert comp.settle_time_s is not None and comp.settle_time_s < 150.0
     if controller == "C3":
         assert plain.settle_time_s is None
+
+
+def test_speed_rate_limited_autopilot_needs_a_stiffer_range_loop():
+    """ArduPlane's TECS flies at most +1.2 / -0.8 m/s² (docs/mavlink.md): with the hold
+    mapping told so, C1 with the thesis' K = diag(2, 2) loses the formation in the §4.4.2
+    turns (each leader turn needs a ~7 m/s speed step at the 5π/4 slot), while
+    K = diag(4, 2) — the gains found on the realistic plane over MAVLink — holds it."""
+    sets = [
+        "formation.wing.controller.type=C1",
+        "formation.wing.controller.settings={}",
+        "formation.wing.controller.hold.max_accel_mps2=1.2",
+        "formation.wing.controller.hold.max_decel_mps2=0.8",
+    ]
+    thesis = run(config.load(config.resolve("ch4_c2_turns"), sets)).followers["wing"]
+    assert thesis.settle_time_s is None and abs(thesis.final_range_error_m) > 20.0
+    stiff = [*sets, "formation.wing.controller.settings.k1=4.0"]
+    tuned = run(config.load(config.resolve("ch4_c2_turns"), stiff)).followers["wing"]
+    assert tuned.settle_time_s is not None and tuned.settle_time_s < 180.0

@@ -14,6 +14,7 @@ from bridges.mavlink import (
     GeoPoint,
     LinkConfig,
     PlaneTurnHold,
+    SpeedSource,
     TelemetryConfig,
     TimeBase,
 )
@@ -54,14 +55,16 @@ def plane_sitl(airborne: bool, speedup: float, **kw):
 
 
 def adapter(port: int, **kw) -> ArduPlaneAutopilot:
+    source = kw.pop("speed_source", SpeedSource.AIRSPEED)
     cfg = AdapterConfig(
         LinkConfig(f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=kw.pop("hb", 3.0)),
         HOME,
         limits=LIMITS,
-        telemetry=TelemetryConfig(time_base=TimeBase.VEHICLE),
+        telemetry=TelemetryConfig(speed_source=source, time_base=TimeBase.VEHICLE),
         **kw,
     )
-    return ArduPlaneAutopilot(cfg, TURN)
+    turn = TURN if source is SpeedSource.AIRSPEED else PlaneTurnHold(turn_gain=0.75)
+    return ArduPlaneAutopilot(cfg, turn)
 
 
 def test_turn_hold_geometry():
@@ -148,6 +151,28 @@ def test_turn_rate_step_response_is_first_order_like():
             assert 0.05 < t63 - dead < 1.5
             assert abs(gain - 1.0) < 0.03
             assert peak < 0.2 * 1.4
+        finally:
+            ap.close()
+
+
+def test_ground_speed_hold_converts_to_airspeed():
+    """With ground speed as the state speed, V_c is flown as ground speed: the adapter sends
+    V_c · (airspeed / ground speed) = V_c / EAS2TAS (1.07 on the SITL), not V_c as EAS."""
+    with plane_sitl(airborne=True, speedup=10.0) as srv:
+        ap = adapter(srv.vehicles[0].port, speed_source=SpeedSource.GROUNDSPEED)
+        try:
+            ap.bring_up(HoldCommand(24.0, 0.0, 100.0), timeout_s=10.0)
+
+            def settled():
+                s = ap.latest_state()
+                return s is not None and abs(s.speed_mps - 24.0) < 0.1
+
+            assert ap.link.wait_until(settled, 20.0), ap.latest_state()
+            assert ap.airspeed_per_ground_speed == pytest.approx(1.0 / 1.07, abs=0.003)
+            assert ap.airspeed_command(24.0) == pytest.approx(24.0 / 1.07, abs=0.08)
+            assert srv.vehicles[0].state().speed_mps == pytest.approx(24.0, abs=0.15)
+            # the airspeed sent stays within the limits the firmware accepts
+            assert ap.airspeed_command(LIMITS.min_speed_mps) == LIMITS.min_speed_mps
         finally:
             ap.close()
 
