@@ -187,15 +187,14 @@ class KanayamaSettings:
             _positive(name, getattr(self, name))
 
 
-class KanayamaController(SettingsController):
-    """Kanayama's tracking law (6.21):
-    v = v_r cos θ_e + K_x x_e,  ω = ω_r + v_r (K_y y_e + K_θ sin θ_e)."""
+class _ErrorTracker(SettingsController):
+    """A tracking law on the robot-frame error (6.3) to the (virtual) reference (7.1)."""
 
     leader_input: ClassVar[type[VehicleState]] = VehicleState
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
-    settings_type = KanayamaSettings
-    settings: KanayamaSettings
+    def law(self, xe: float, ye: float, te: float, vr: float, wr: float) -> tuple[float, float]:
+        raise NotImplementedError
 
     def step(
         self,
@@ -205,12 +204,25 @@ class KanayamaController(SettingsController):
         setpoint: LeaderFrameOffset,
         memory: None = None,
     ) -> ControllerStep:
-        g = self.settings
         ref, vr, wr = virtual_reference(leader, setpoint)
         xe, ye, te = tracking_error(ref, (own.north_m, own.east_m, own.heading_rad))
-        v = vr * math.cos(te) + g.k_x * xe
-        w = wr + vr * (g.k_y * ye + g.k_theta * math.sin(te))
-        return _output(v, w, g.bounds, {"x_e_m": xe, "y_e_m": ye, "theta_e_rad": te})
+        v, w = self.law(xe, ye, te, vr, wr)
+        return _output(v, w, self.settings.bounds, {"x_e_m": xe, "y_e_m": ye, "theta_e_rad": te})
+
+
+class KanayamaController(_ErrorTracker):
+    """Kanayama's tracking law (6.21):
+    v = v_r cos θ_e + K_x x_e,  ω = ω_r + v_r (K_y y_e + K_θ sin θ_e)."""
+
+    settings_type = KanayamaSettings
+    settings: KanayamaSettings
+
+    def law(self, xe: float, ye: float, te: float, vr: float, wr: float) -> tuple[float, float]:
+        g = self.settings
+        return (
+            vr * math.cos(te) + g.k_x * xe,
+            wr + vr * (g.k_y * ye + g.k_theta * math.sin(te)),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,31 +239,17 @@ class SamsonSettings:
             _positive(name, getattr(self, name))
 
 
-class SamsonController(SettingsController):
+class SamsonController(_ErrorTracker):
     """Samson's tracking law (6.22):
     v = v_r cos θ_e + K_1 x_e,  ω = ω_r + K_2 v_r (sin θ_e / θ_e) y_e + K_3 θ_e
     (sin θ_e / θ_e → 1 at θ_e = 0)."""
 
-    leader_input: ClassVar[type[VehicleState]] = VehicleState
-    output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
-
     settings_type = SamsonSettings
     settings: SamsonSettings
 
-    def step(
-        self,
-        t_s: float,
-        own: VehicleState,
-        leader: VehicleState,
-        setpoint: LeaderFrameOffset,
-        memory: None = None,
-    ) -> ControllerStep:
+    def law(self, xe: float, ye: float, te: float, vr: float, wr: float) -> tuple[float, float]:
         g = self.settings
-        ref, vr, wr = virtual_reference(leader, setpoint)
-        xe, ye, te = tracking_error(ref, (own.north_m, own.east_m, own.heading_rad))
-        v = vr * math.cos(te) + g.k_1 * xe
-        w = wr + g.k_2 * vr * _sinc(te) * ye + g.k_3 * te
-        return _output(v, w, g.bounds, {"x_e_m": xe, "y_e_m": ye, "theta_e_rad": te})
+        return vr * math.cos(te) + g.k_1 * xe, wr + g.k_2 * vr * _sinc(te) * ye + g.k_3 * te
 
 
 @dataclass(frozen=True, slots=True)
