@@ -2,7 +2,6 @@
 ground (pre-arm, arm, NAV_TAKEOFF, GUIDED), velocity + yaw-rate hold, rejections, link loss."""
 
 import math
-import time
 
 import pytest
 
@@ -16,6 +15,7 @@ from bridges.mavlink import (
     TimeBase,
 )
 from bridges.mavlink.ardurover import MAV_CMD_NAV_TAKEOFF, CopterMode
+from tests.bridges.linkcheck import HEARTBEAT_TIMEOUT_S, assert_link_loss_detected
 from uavform.autopilot import AutopilotMode
 from uavform.errors import CommandRejectedError
 from uavform.types import HoldCommand, VehicleLimits
@@ -150,16 +150,4 @@ def test_rejections_surface_as_command_rejected_error():
 
 def test_link_loss_detected_within_timeout():
     srv = copter_sitl(airborne=True, speedup=1.0)
-    srv.start()
-    ap = make(srv.vehicles[0].port, hb=1.5)
-    try:
-        ap.connect(5.0)
-        assert ap.link_alive
-        srv.stop()
-        t = time.monotonic()
-        assert ap.link.link_lost.wait(3.0)
-        assert time.monotonic() - t <= 1.5 + 0.2
-        assert not ap.link_alive and ap.mode is AutopilotMode.FAILSAFE
-    finally:
-        ap.close()
-        srv.stop()
+    assert_link_loss_detected(srv, lambda port: make(port, hb=HEARTBEAT_TIMEOUT_S))

@@ -4,7 +4,6 @@ bring-up from the ground, hold commands converging, the turn-rate hold's step re
 
 import math
 import threading
-import time
 
 import pytest
 
@@ -19,6 +18,7 @@ from bridges.mavlink import (
     TimeBase,
 )
 from bridges.mavlink.arduplane import GRAVITY_MPS2, PlaneMode
+from tests.bridges.linkcheck import HEARTBEAT_TIMEOUT_S, assert_link_loss_detected
 from uavform.autopilot import AutopilotMode, HoldingAutopilot
 from uavform.errors import CommandRejectedError, InvalidValueError
 from uavform.types import HoldCommand, VehicleLimits
@@ -207,17 +207,4 @@ def test_rejections_are_named():
 
 def test_link_loss_detected_within_timeout():
     srv = plane_sitl(airborne=True, speedup=1.0)
-    srv.start()
-    ap = adapter(srv.vehicles[0].port, hb=1.5)
-    try:
-        ap.connect(5.0)
-        assert ap.link_alive
-        srv.stop()
-        t = time.monotonic()
-        assert ap.link.link_lost.wait(3.0)
-        detected = time.monotonic() - t
-        assert detected <= 1.5 + 0.2
-        assert not ap.link_alive and ap.mode is AutopilotMode.FAILSAFE
-    finally:
-        ap.close()
-        srv.stop()
+    assert_link_loss_detected(srv, lambda port: adapter(port, hb=HEARTBEAT_TIMEOUT_S))
