@@ -77,7 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--control-stdin",
         action="store_true",
         help="start the vehicles when a line 'start' arrives on stdin; stop on 'stop' or when "
-        "stdin closes (the parent process went away)",
+        "stdin closes (the parent process went away); 'step DT SEQ' switches to the stepped "
+        "clock (vehicle time advances only by the steps asked for)",
     )
 
 
@@ -281,11 +282,31 @@ def _wait_start_line(stop: threading.Event) -> bool:
     return False
 
 
-def _watch_stdin(stop: threading.Event) -> None:
-    """--control-stdin: stop on a line 'stop' or when stdin closes (the parent is gone)."""
+def _watch_stdin(stop: threading.Event, server: SitlServer) -> None:
+    """--control-stdin: stop on a line 'stop' or when stdin closes (the parent is gone);
+    'step DT SEQ' advances the vehicles by DT vehicle seconds on the stepped clock
+    (:meth:`SitlServer.step`; the barrier with SEQ answers over MAVLink).  A malformed
+    line is reported on stderr and ignored."""
     for line in sys.stdin:
-        if line.strip().lower() == "stop":
+        words = line.split()
+        if not words:
+            continue
+        word = words[0].lower()
+        if word == "stop":
             break
+        if word == "step":
+            try:
+                if len(words) != 3:
+                    raise ValueError
+                dt, seq = float(words[1]), int(words[2])
+                server.step(dt, seq)
+            except (ValueError, InvalidValueError):
+                print(
+                    f"uavform sitl: stdin: got {line.strip()!r}; allowed: 'step DT SEQ' "
+                    "(DT in [0, 60] s, SEQ an integer), 'stop'",
+                    file=sys.stderr,
+                    flush=True,
+                )
     stop.set()
 
 
@@ -334,7 +355,9 @@ def run(args: argparse.Namespace) -> int:
     if opts.hold_initial:
         _hold_initial(server)
     if opts.control_stdin:
-        threading.Thread(target=_watch_stdin, args=(stop,), name="stdin", daemon=True).start()
+        threading.Thread(
+            target=_watch_stdin, args=(stop, server), name="stdin", daemon=True
+        ).start()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())

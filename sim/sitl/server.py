@@ -1,5 +1,9 @@
 """The SITL MAVLink server: real UDP sockets on loopback, one ``selectors`` loop thread for
-any number of vehicles, each paced against a monotonic clock with its speed-up factor.
+any number of vehicles, each paced against a monotonic clock with its speed-up factor —
+or, once :meth:`SitlServer.step` is first called, *stepped*: vehicle time then advances
+only by the steps asked for (lockstep with a client that cannot keep real time on a loaded
+machine), and every step ends with the barrier message :data:`LOCKSTEP_NAME` (a
+NAMED_VALUE_INT whose value is the step's sequence number) sent after the step's telemetry.
 
 Each vehicle listens on its own port (like pymavlink ``udpin``) and sends its telemetry to
 every peer it has heard from.  Incoming bytes are parsed per peer with pymavlink in robust
@@ -40,6 +44,8 @@ from uavform.errors import InvalidValueError
 from uavform.types import VehicleState, wrap_2pi
 
 MAX_PEERS = 8
+#: NAMED_VALUE_INT name of the stepped clock's end-of-step barrier (value = step sequence)
+LOCKSTEP_NAME = "lockstep"
 GEO_RECENTRE_M = 150.0
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01, MAVLink signing timestamps count 10 µs from here
 
@@ -685,6 +691,8 @@ class SitlServer:
         self._wake_r.setblocking(False)
         self.loop_passes = 0
         self.late_s = 0.0  # worst lag of the simulation behind real time (× speedup)
+        self.stepped = False  # True from the first step(): vehicle time moves by steps only
+        self._step_req: tuple[int, int, threading.Event] | None = None
         self.error: BaseException | None = None
 
     # -- lifecycle --------------------------------------------------------------------
@@ -744,6 +752,26 @@ class SitlServer:
         with self._cond:
             return self._cond.wait_for(predicate, timeout_s)
 
+    def step(self, dt_s: float, seq: int, timeout_s: float = 10.0) -> bool:
+        """Switch to (or stay in) the stepped clock and advance every vehicle by ``dt_s``
+        (rounded to whole physics steps; 0 only re-sends the state): first every datagram
+        already received is handled (commands sent before the step act on it), then the
+        physics is stepped with the telemetry that falls due, then the barrier with
+        ``seq`` goes to every peer.  Blocks until done; False if the loop did not finish it
+        within ``timeout_s`` (stopped or failed)."""
+        if not (math.isfinite(dt_s) and 0.0 <= dt_s <= 60.0):
+            raise InvalidValueError("step.dt_s", dt_s, "a number of seconds in [0, 60]")
+        if self._thread is None:
+            raise RuntimeError("SitlServer.step before start()")
+        done = threading.Event()
+        with self._lock:
+            self.stepped = True
+            n = [round(dt_s / v.cfg.physics_dt_s) for v in self._vehicles]
+            self._step_req = (max(n, default=0), seq, done)
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"s")
+        return done.wait(timeout_s)
+
     # -- loop ---------------------------------------------------------------------------
     def _run(self, ready: threading.Event) -> None:
         sel = selectors.DefaultSelector()
@@ -756,6 +784,12 @@ class SitlServer:
             while not self._stop.is_set():
                 now = time.monotonic()
                 wake = math.inf
+                if self.stepped:
+                    self._serve_step()
+                    timeout = None
+                    for key, _ in sel.select(timeout):
+                        self._on_ready(key)
+                    continue
                 with self._lock:
                     for v in self._vehicles:
                         cfg = v.cfg
@@ -775,12 +809,7 @@ class SitlServer:
                     self._cond.notify_all()
                 timeout = max(0.0, wake - time.monotonic())
                 for key, _ in sel.select(timeout):
-                    v = key.data
-                    if v is None:
-                        with contextlib.suppress(OSError):
-                            self._wake_r.recv(64)
-                        continue
-                    self._drain(v)
+                    self._on_ready(key)
         except BaseException as exc:  # keep the reason; tests and the CLI report it
             self.error = exc
             raise
@@ -788,6 +817,37 @@ class SitlServer:
             sel.close()
             with self._lock:
                 self._cond.notify_all()
+
+    def _on_ready(self, key: selectors.SelectorKey) -> None:
+        v = key.data
+        if v is None:
+            with contextlib.suppress(OSError):
+                self._wake_r.recv(64)
+            return
+        self._drain(v)
+
+    def _serve_step(self) -> None:
+        """Stepped clock: carry out the pending :meth:`step` request, if any."""
+        with self._lock:
+            req, self._step_req = self._step_req, None
+        if req is None:
+            return
+        n, seq, done = req
+        for v in self._vehicles:  # what was sent before the step acts on it
+            self._drain(v)
+        with self._lock:
+            for v in self._vehicles:
+                dt = v.cfg.physics_dt_s
+                for _ in range(n):
+                    v.emu.step(dt)
+                    v.emit_due()
+                if n == 0:
+                    v.emit_due()
+                t_ms = int(v.emu.t_s * 1000.0) & 0xFFFFFFFF  # as build() stamps
+                v.send(mav.MAVLink_named_value_int_message(t_ms, LOCKSTEP_NAME.encode(), seq))
+            self.loop_passes += 1
+            self._cond.notify_all()
+        done.set()
 
     def _drain(self, v: _Vehicle) -> None:
         for _ in range(256):

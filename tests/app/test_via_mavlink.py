@@ -181,13 +181,10 @@ def test_bad_options_exit_2(tmp_path, capsys):
 # real MAVLink
 
 
-@pytest.mark.mavlink
-def test_c2_over_mavlink_converges_like_lockstep(tmp_path, capsys):
-    """§4.4.2 shortened to 40 s, δT = 0.1 s, ideal plant, speed-up 10."""
-    out = tmp_path / "c2"
+def _run_c2(out: Path, clock: str) -> dict:
     rc = main(
         ["simulate", "ch4_c2_turns", "--via", "mavlink", "--ideal", "--speedup", "10",
-         "--out", str(out), *[a for s in C2_SHORT for a in ("--set", s)]]
+         "--clock", clock, "--out", str(out), *[a for s in C2_SHORT for a in ("--set", s)]]
     )  # fmt: skip
     assert rc == 0
     assert sitl_children(os.getpid()) == []  # every SITL stopped and reaped
@@ -196,14 +193,26 @@ def test_c2_over_mavlink_converges_like_lockstep(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["via"] == "mavlink" and summary["speedup"] == 10.0
     assert summary["control_period_s"] == 0.1 and summary["plant"] == "ideal"
-    assert summary["loop"]["missed_ticks"] <= 4  # of 401
+    assert summary["loop"]["clock"] == clock
     links = summary["links"]
     assert links["leader"]["sysid"] != links["wing"]["sysid"]
-    for link in links.values():
-        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 20, link
+    return summary
+
+
+@pytest.mark.mavlink
+def test_c2_over_mavlink_converges_like_lockstep(tmp_path, capsys):
+    """§4.4.2 shortened to 40 s, δT = 0.1 s, ideal plant, speed-up 10, on the stepped
+    clock: every figure below is vehicle time, whatever the machine's load."""
+    out = tmp_path / "c2"
+    summary = _run_c2(out, "stepped")
+    assert summary["loop"]["missed_ticks"] == 0 and summary["loop"]["ticks"] == 401
+    for link in summary["links"].values():
+        # telemetry per vehicle second: GLOBAL_POSITION_INT and LOCAL_POSITION_NED at 25 Hz
+        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 45, link
+        assert link["max_state_age_s"] <= 0.04 + 1e-9, link  # one telemetry period
 
     rows = wing_rows(out)
-    assert len(rows) >= 397
+    assert len(rows) == 401
     tail = [r for r in rows if float(r["t_s"]) >= 15.0]
     e_l = max(abs(float(r["range_error_m"])) for r in tail)
     e_b = max(abs(float(r["bearing_error_rad"])) for r in tail)
@@ -218,7 +227,6 @@ def test_c2_over_mavlink_converges_like_lockstep(tmp_path, capsys):
 
     # lockstep from the states the MAVLink vehicles really had at t = 0
     init = summary["initial_states"]
-    assert all(v["offset_from_config_m"] < 15.0 for v in init.values())
     sets = [
         f"vehicles.{vid}.initial.{k}={v[k]!r}"
         for vid, v in init.items()
@@ -230,6 +238,25 @@ def test_c2_over_mavlink_converges_like_lockstep(tmp_path, capsys):
     # the transient (50 m initial range error) agrees to within a few metres
     assert max(d_l) < 5.0, max(d_l)
     print("max |e_l(mavlink) - e_l(lockstep)|", max(d_l), "tail", e_l, e_b)
+
+
+@pytest.mark.mavlink
+@pytest.mark.realtime
+def test_c2_over_mavlink_in_real_time(tmp_path):
+    """The same run on the real-time clock: ticks paced at δT / 10, states dead-reckoned
+    over their wall-clock age.  Its figures depend on the machine keeping up (a quiet
+    machine: 0-4 missed ticks of 401, start within 15 m of the config, within 5 m of
+    lockstep); deselected by default, run with ``pytest -m realtime``."""
+    out = tmp_path / "c2rt"
+    summary = _run_c2(out, "realtime")
+    assert summary["loop"]["missed_ticks"] <= 10  # of 401
+    for link in summary["links"].values():
+        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 20, link
+    assert all(v["offset_from_config_m"] < 15.0 for v in summary["initial_states"].values())
+    rows = wing_rows(out)
+    assert len(rows) == 401 - summary["loop"]["missed_ticks"]
+    assert abs(float(rows[-1]["range_error_m"])) < 0.5
+    assert abs(float(rows[-1]["bearing_error_rad"])) < 0.005
 
 
 @pytest.mark.mavlink
@@ -330,11 +357,13 @@ RB_SHORT = ["scenario.duration_s=30", "scenario.control_period_s=0.1"]
 @pytest.mark.mavlink
 def test_c3_unicycles_reversing_over_mavlink_like_lockstep(tmp_path):
     """§5.5.2 (C3 follower, leader reversing at -17.5 m/s) on two ArduRover SITLs, shortened
-    to 30 s at δT = 0.1 s, speed-up 10: the rover path of the run end to end."""
+    to 30 s at δT = 0.1 s, speed-up 10: the rover path of the run end to end, on the stepped
+    clock (vehicle-time figures: it failed under load on the real-time clock, 4 missed ticks
+    and a 7.7 m departure from lockstep with both cores busy)."""
     out = tmp_path / "rb"
     rc = main(
         ["simulate", "ch5_robust_backward", "--via", "mavlink", "--speedup", "10",
-         "--out", str(out), *[a for s in RB_SHORT for a in ("--set", s)]]
+         "--clock", "stepped", "--out", str(out), *[a for s in RB_SHORT for a in ("--set", s)]]
     )  # fmt: skip
     assert rc == 0
     assert sitl_children(os.getpid()) == []
@@ -342,8 +371,8 @@ def test_c3_unicycles_reversing_over_mavlink_like_lockstep(tmp_path):
     links = summary["links"]
     assert {v["firmware"] for v in links.values()} == {"ArduRover"}
     for link in links.values():
-        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 20, link
-    assert summary["loop"]["missed_ticks"] <= 3  # of 301
+        assert link["bad_packets"] == 0 and link["state_rate_hz"] > 45, link
+    assert summary["loop"]["missed_ticks"] == 0 and summary["loop"]["ticks"] == 301
     # the rovers start armed in GUIDED with the initial speed target; the run connected well
     # within the 3 s (vehicle time) target timeout, so both still reverse at t = 0
     init = summary["initial_states"]
@@ -352,7 +381,7 @@ def test_c3_unicycles_reversing_over_mavlink_like_lockstep(tmp_path):
         assert v["offset_from_config_m"] < 17.5 * 3.0 * 0.5  # < half the timeout's travel
     with open(out / "log.csv", encoding="utf-8") as fh:
         rows = [r for r in csv.DictReader(fh) if r["vehicle"] == "robot2"]
-    assert len(rows) >= 298
+    assert len(rows) == 301
     assert all(float(r["speed_mps"]) < 0.0 for r in rows)  # the follower reverses throughout
     last = rows[-1]
     assert abs(float(last["range_error_m"])) < 1.0

@@ -126,16 +126,41 @@ def _record(ap):
 
 
 def test_turn_rate_step_response_is_first_order_like():
-    """ω_c: 0 → 0.2 rad/s step; identify dead time, τ (63 %) and steady gain."""
-    with plane_sitl(airborne=True, speedup=1.0) as srv:  # real time: no jitter x speedup
+    """ω_c: 0 → 0.2 rad/s step; identify dead time, τ (63 %) and steady gain.  The SITL runs
+    on its stepped clock (vehicle time advances only by the test's steps, each finished —
+    commands already sent acted on — before the next), so the figures are vehicle-time
+    figures whatever the machine's load."""
+    with plane_sitl(airborne=True, speedup=1.0) as srv:
         ap = adapter(srv.vehicles[0].port)
+        veh = srv.vehicles[0]
+        seq = 0
+        cmd = HoldCommand(20.0, 0.0, 100.0)
+
+        def advance(seconds: float) -> float:
+            """Step ``seconds`` of vehicle time, re-sending ``cmd`` every 0.1 s as an agent
+            does (the turn hold's heading target is relative to the heading at sending)."""
+            nonlocal seq
+            for i in range(round(seconds / 0.02)):
+                if i % 5 == 0:
+                    ap.send(cmd)
+                seq += 1
+                assert srv.step(0.02, seq)
+            t_v = veh.time_boot_ms / 1000.0
+            # every state sent up to now has reached the adapter (25 Hz telemetry)
+            assert ap.link.wait_until(lambda: ap.latest_state().t_s >= t_v - 0.041, 5.0)
+            return t_v
+
         try:
-            ap.bring_up(HoldCommand(20.0, 0.0, 100.0), timeout_s=10.0)
-            assert ap.link.wait_until(lambda: abs(ap.latest_state().turn_rate_rad_s) < 0.005, 10.0)
+            ap.bring_up(cmd, timeout_s=10.0)
+            for _ in range(20):  # settle (vehicle time)
+                advance(0.5)
+                if abs(ap.latest_state().turn_rate_rad_s) < 0.005:
+                    break
+            assert abs(ap.latest_state().turn_rate_rad_s) < 0.005
             log, lock = _record(ap)
-            t0 = ap.link.wait_until(lambda: len(log) > 3, 5.0) and log[-1][0]
-            ap.send(HoldCommand(20.0, 0.2, 100.0))
-            assert ap.link.wait_until(lambda: log[-1][0] > t0 + 6.0, 20.0)
+            t0 = advance(0.0)
+            cmd = HoldCommand(20.0, 0.2, 100.0)
+            advance(6.5)
             with lock:
                 data = [(t - t0, w) for t, w in log if t >= t0]
             dead = next(t for t, w in data if w > 0.01)

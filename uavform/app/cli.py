@@ -2,6 +2,7 @@
 
     uavform simulate CONFIG [--out DIR] [--set KEY=VALUE ...] [--no-plots] [--quiet]
     uavform simulate CONFIG --via mavlink [--speedup X] [--realistic|--ideal] [--home L,L,A]
+                                          [--clock realtime|stepped]
     uavform simulate --list
     uavform sitl ...                 (MAVLink SITL vehicles; see ``uavform sitl --help``)
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
@@ -75,7 +76,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise InvalidValueError("CONFIG", None, "a scenario file or bundled name (see --list)")
     if args.via != "lockstep":
         return _simulate_via_mavlink(args)
-    for opt, given in (("--speedup", args.speedup is not None), ("--home", args.home is not None)):
+    for opt, given in (
+        ("--speedup", args.speedup is not None),
+        ("--home", args.home is not None),
+        ("--clock", args.clock is not None),
+        ("--ideal" if args.ideal else "--realistic", args.ideal is not None),
+    ):
         if given:
             raise InvalidValueError(opt, "set", "only with --via mavlink")
     from uavform.app.outputs import write_all
@@ -95,13 +101,35 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _simulate_via_mavlink(args: argparse.Namespace) -> int:
+    """``simulate CONFIG --via mavlink``: run, write log.csv / summary.json / PNGs."""
+    from uavform.app import config
+    from uavform.app.mavlink_run import MavlinkRunOptions, parse_home, run_mavlink
+    from uavform.app.outputs import write_all
+
+    scenario = config.load(config.resolve(args.config), args.set or ())
     try:
-        mod = importlib.import_module("uavform.app.mavlink_run")
-    except ImportError:
-        raise InvalidValueError(
-            "--via", args.via, "lockstep (mavlink runs not built yet)"
-        ) from None
-    return mod.simulate(args)
+        speedup = 1.0 if args.speedup is None else float(args.speedup)
+    except ValueError:
+        raise InvalidValueError("--speedup", args.speedup, "a number in (0, 100]") from None
+    options = MavlinkRunOptions(
+        speedup=speedup,
+        realistic=not args.ideal,
+        home=parse_home(args.home),
+        clock=args.clock or "realtime",
+    )
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-mavlink"
+    progress = Progress(f"simulate {scenario.name} via mavlink", enabled=not args.quiet)
+    t0 = time.perf_counter()
+    result = run_mavlink(scenario, options, progress, progress.note)
+    wall = time.perf_counter() - t0
+    summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+    loop = result.extra["loop"]
+    progress.note(
+        f"{result.steps} ticks in {wall:.1f} s wall ({loop['clock']} clock, "
+        f"{loop['missed_ticks']} missed, max late {loop['max_tick_late_s'] * 1e3:.1f} ms)"
+    )
+    print(json.dumps({"out": str(out), **summary}, indent=2))
+    return EXIT_OK
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
@@ -150,7 +178,16 @@ def build_parser() -> argparse.ArgumentParser:
     plant.add_argument(
         "--ideal", dest="ideal", action="store_true", help="the holding model (4.3) exactly"
     )
+    s.set_defaults(ideal=None)
     m.add_argument("--home", default=None, help="LAT,LON,ALT of the local frame's origin")
+    m.add_argument(
+        "--clock",
+        default=None,
+        choices=("realtime", "stepped"),
+        help="realtime (default): ticks paced at δT/speed-up, late ticks skipped; stepped: "
+        "spawned SITLs advance by δT per tick once the commands are sent (results "
+        "independent of machine load)",
+    )
     s.set_defaults(func=_cmd_simulate)
 
     try:

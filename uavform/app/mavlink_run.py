@@ -16,91 +16,58 @@ Per vehicle of the scenario:
 fixed_wing → :class:`~bridges.mavlink.arduplane.ArduPlaneAutopilot` (turn-rate hold on the
 GUIDED heading controller), unicycle → :class:`~bridges.mavlink.ardurover.ArduRoverAutopilot`.
 
-The agent loop is the lockstep runner's (:mod:`uavform.app.runner`) with the same
-:class:`~uavform.app.agent.FollowerAgent` per follower, paced in real time at δT / speed-up:
-each tick reads every vehicle's latest state, brings them to one instant (the tick) by
-dead-reckoning each state over its age (:func:`extrapolate`, constant V̇, ω along the arc of
-(4.2)), sends scripted vehicles their schedule and followers their agents' hold commands.
-States carry the run clock t = k·δT as ``t_s`` (each vehicle's own clock only measures
-ages), so controllers that difference leader poses over time (C3) see the run's period.
-A tick that is late by a whole period is skipped (counted in the summary), never bunched.
+The fleet loop is the lockstep runner's (:mod:`uavform.app.fleet`) with the same
+:class:`~uavform.app.agent.FollowerAgent` per follower, on one of the clocks of
+:mod:`uavform.app.mavlink_clocks`: ``realtime`` (the default; paced at δT / speed-up, each
+vehicle's newest state dead-reckoned to the tick, late ticks skipped and counted) or
+``stepped`` (spawned SITLs only: the vehicles' time advances by δT per tick once the
+commands are sent — results independent of the machine's load).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import math
-import os
-import select
 import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, segment_at, setpoint_at
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from uavform.app.agent import segment_at
+from uavform.app.fleet import run_fleet
+from uavform.app.mavlink_clocks import (
+    LinkedVehicle,
+    RealTimeClock,
+    SteppedSitlClock,
+    extrapolate,
+)
 from uavform.app.runner import RunResult
+from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario, VehicleSpec
-from uavform.types import HoldCommand, VehicleKind, VehicleState, wrap_pi
+from uavform.types import HoldCommand, VehicleKind
 
 #: smallest control period (vehicle time) carried over MAVLink: ArduPlane telemetry is
 #: capped at 25 Hz (ARCHITECTURE.md), so one state per tick needs δT >= 0.04 s
 MIN_CONTROL_PERIOD_S = 0.05
 #: smallest real-time tick (δT / speed-up) the Python loop keeps reliably on 2 cores
 MIN_REAL_PERIOD_S = 0.004
-#: states older than this (vehicle seconds) are not extrapolated further
-MAX_EXTRAPOLATION_S = 0.5
 DEFAULT_HOME = (-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
-#: ideal plant: bank limit wide enough for |ω| = 0.5 rad/s at 35 m/s (60.7°) and a heading
-#: lead that saturates the heading controller above it (GUIDED_P 50°/rad × 1.5 rad = 75°)
-IDEAL_ROLL_LIMIT_DEG = 70.0
+#: ideal plant: a heading lead that saturates the heading controller above the bank limit
+#: (sitl_process.IDEAL_ROLL_LIMIT_DEG; GUIDED_P 50°/rad × 1.5 rad = 75°)
 IDEAL_HEADING_LEAD_RAD = 1.5
 #: the realistic SITL's airframe turn gain and EAS→TAS (sim.sitl.PlantParams defaults)
 REALISTIC_TURN_GAIN = 0.75
-MAV_CMD_REQUEST_MESSAGE = 512
+CLOCKS = ("realtime", "stepped")
 
 
 # ------------------------------------------------------------------------------------------
 # pure parts
-
-
-def extrapolate(st: VehicleState, dt_s: float, t_s: float) -> VehicleState:
-    """``st`` advanced by ``dt_s`` (>= 0) along the arc of (4.2) with constant V̇ and ω̇
-    (speed and turn rate change linearly; the position integral uses their mean over the
-    step, exact for constant V and ω), stamped ``t_s``."""
-    if dt_s <= 0.0:
-        return dataclasses.replace(st, t_s=t_s)
-    v0, w0 = st.speed_mps, st.turn_rate_rad_s
-    v1 = v0 + st.speed_rate_mps2 * dt_s
-    w1 = w0 + st.turn_accel_rad_s2 * dt_s
-    v, w = 0.5 * (v0 + v1), 0.5 * (w0 + w1)
-    psi0 = st.heading_rad
-    psi1 = psi0 + w * dt_s
-    if abs(w * dt_s) > 1e-9:
-        dn = v / w * (math.sin(psi1) - math.sin(psi0))
-        de = -v / w * (math.cos(psi1) - math.cos(psi0))
-    else:
-        dn = v * dt_s * math.cos(psi0 + 0.5 * w * dt_s)
-        de = v * dt_s * math.sin(psi0 + 0.5 * w * dt_s)
-    return dataclasses.replace(
-        st,
-        t_s=t_s,
-        north_m=st.north_m + dn,
-        east_m=st.east_m + de,
-        alt_m=st.alt_m + st.climb_rate_mps * dt_s,
-        heading_rad=wrap_pi(psi1),
-        speed_mps=v1,
-        turn_rate_rad_s=w1,
-    )
 
 
 def effective_scenario(scenario: Scenario) -> tuple[Scenario, str | None]:
@@ -139,196 +106,8 @@ def check_mavlink_scenario(scenario: Scenario) -> None:
 # processes
 
 
-def free_udp_port() -> int:
-    """A UDP port of 127.0.0.1 that is free now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class SitlProcess:
-    """One ``python -m sim.sitl --control-stdin`` child: it announces ``ready``, starts its
-    vehicle on ``start`` and stops on ``stop`` or when its stdin closes (so it never
-    outlives this process, even one that is killed)."""
-
-    def __init__(self, vid: str, argv: list[str]) -> None:
-        self.vid = vid
-        self.argv = argv
-        self._err = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(
-            argv,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._err,
-            start_new_session=True,  # a terminal's Ctrl-C reaches us; we stop the children
-        )
-        self._buf = b""
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def stderr_tail(self, n: int = 400) -> str:
-        with contextlib.suppress(OSError, ValueError):
-            self._err.seek(0)
-            text = self._err.read().decode("utf-8", "replace").strip()
-            return text[-n:]
-        return ""
-
-    def died(self) -> str | None:
-        """None while running, else why it ended."""
-        rc = self.proc.poll()
-        if rc is None:
-            return None
-        tail = self.stderr_tail()
-        return f"SITL process exited with code {rc}" + (f": {tail}" if tail else "")
-
-    def read_line(self, prefix: str, deadline: float) -> str:
-        """The next stdout line starting with ``prefix`` (LinkError on timeout or exit)."""
-        out = self.proc.stdout
-        assert out is not None
-        fd = out.fileno()
-        while True:
-            while b"\n" in self._buf:
-                line, self._buf = self._buf.split(b"\n", 1)
-                text = line.decode("utf-8", "replace").strip()
-                if text.startswith(prefix):
-                    return text
-            left = deadline - time.monotonic()
-            if left <= 0.0:
-                raise LinkError(f"vehicle {self.vid}: no '{prefix}' from its SITL in time")
-            ready, _, _ = select.select([fd], [], [], min(left, 0.5))
-            if ready:
-                chunk = os.read(fd, 4096)
-                if not chunk:
-                    why = self.died() or "SITL closed its output"
-                    raise LinkError(f"vehicle {self.vid}: {why}")
-                self._buf += chunk
-            elif (why := self.died()) is not None:
-                raise LinkError(f"vehicle {self.vid}: {why}")
-
-    def say(self, word: str) -> None:
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdin is not None
-            self.proc.stdin.write(word.encode() + b"\n")
-            self.proc.stdin.flush()
-
-    def stop(self, timeout_s: float = 5.0) -> int | None:
-        """Ask it to stop (``stop``, then EOF), then SIGTERM, then SIGKILL; reap it."""
-        if self.proc.poll() is None:
-            self.say("stop")
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdin is not None
-            self.proc.stdin.close()
-        for sig in (None, signal.SIGTERM, signal.SIGKILL):
-            if sig is not None and self.proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s if sig is None else 3.0)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdout is not None
-            self.proc.stdout.close()
-        self._err.close()
-        return self.proc.returncode
-
-
-def sitl_argv(
-    v: VehicleSpec,
-    port: int,
-    sysid: int,
-    home: tuple[float, float, float],
-    speedup: float,
-    ideal: bool,
-) -> list[str]:
-    """The command line of a spawned SITL vehicle for ``v``."""
-    i, lim, ap = v.initial, v.limits, v.autopilot
-    plane = v.kind is VehicleKind.FIXED_WING
-
-    def nums(*xs: float) -> str:
-        return ",".join(repr(float(x)) for x in xs)
-
-    # "--opt=value": values may start with "-" (negative coordinates)
-    argv = [
-        sys.executable, "-m", "sim.sitl",
-        "--model=" + ("holding" if plane else "unicycle"),
-        "--firmware=" + ("arduplane" if plane else "ardurover"),
-        "--home=" + nums(*home),
-        f"--port={port}", f"--sysid={sysid}", f"--speedup={float(speedup)!r}",
-        "--airborne", "--control-stdin", "--quiet", "--prearm-s=0",
-        "--initial=" + nums(
-            i.north_m, i.east_m, i.alt_m, i.heading_rad, i.speed_mps, i.turn_rate_rad_s),
-        "--limits=" + nums(
-            lim.min_speed_mps, lim.max_speed_mps, lim.max_turn_rate_rad_s,
-            lim.max_climb_rate_mps, lim.max_sink_rate_mps),
-        "--time-constants=" + nums(ap.tau_speed_s, ap.tau_turn_s, ap.tau_alt_a_s, ap.tau_alt_b_s),
-    ]  # fmt: skip
-    if plane:
-        argv.append("--hold-initial")
-    if ideal:
-        argv.append("--ideal")
-        if plane:
-            argv.append(f"--roll-limit-deg={IDEAL_ROLL_LIMIT_DEG!r}")
-    return argv
-
-
 # ------------------------------------------------------------------------------------------
 # vehicles over MAVLink
-
-
-@dataclass
-class LinkedVehicle:
-    """One vehicle of the run: its adapter, its latest state with the local receive time."""
-
-    spec: VehicleSpec
-    adapter: Any
-    process: SitlProcess | None = None
-    sysid: int | None = None
-    latest: tuple[VehicleState, float] | None = None
-    states: int = 0
-    age_sum_s: float = 0.0
-    age_max_s: float = 0.0
-    samples: int = 0
-    stale_since: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def on_state(self, st: VehicleState) -> None:  # reader thread
-        self.latest = (st, time.monotonic())
-        self.states += 1
-
-    def sample(self, now: float, t_run: float, speedup: float) -> VehicleState | None:
-        """The latest state brought to the local instant ``now`` (stamped ``t_run``)."""
-        got = self.latest
-        if got is None:
-            return None
-        st, rx = got
-        age = max(0.0, (now - rx) * speedup)
-        self.samples += 1
-        self.age_sum_s += age
-        self.age_max_s = max(self.age_max_s, age)
-        return extrapolate(st, min(age, MAX_EXTRAPOLATION_S), t_run)
-
-    def link_stats(self, duration_s: float) -> dict[str, Any]:
-        link = self.adapter.link
-        out = {
-            "firmware": self.adapter.firmware_name,
-            "url": link.config.url,
-            "sysid": link.target_system,
-            "spawned": self.process is not None,
-            "messages_received": link.messages_received,
-            "bad_packets": link.bad_packets,
-            "states_received": self.states,
-            "state_rate_hz": self.states / duration_s if duration_s > 0 else None,
-            "mean_state_age_s": self.age_sum_s / self.samples if self.samples else None,
-            "max_state_age_s": self.age_max_s,
-            "granted_rates_hz": dict(self.adapter.granted_rates_hz),
-            "setpoints_streamed": self.adapter.stream_count,
-        }
-        out.update(self.extra)
-        return out
 
 
 def _adapter(
@@ -387,7 +166,7 @@ def _bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
             # ask for a HEARTBEAT now (MAV_CMD_REQUEST_MESSAGE) instead of waiting up to a
             # vehicle second for the scheduled one
             lv.adapter.link.start()
-            lv.adapter.link.command_long(MAV_CMD_REQUEST_MESSAGE, 0.0, wait=False)
+            lv.adapter.link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 0.0, wait=False)
             lv.adapter.bring_up(
                 _first_command(lv.spec), timeout_s=max(1.0, deadline - time.monotonic())
             )
@@ -457,10 +236,14 @@ class MavlinkRunOptions:
     home: tuple[float, float, float] = DEFAULT_HOME
     startup_timeout_s: float = 30.0
     bring_up_timeout_s: float = 120.0
+    #: "realtime" or "stepped" (spawned SITLs only; :mod:`uavform.app.mavlink_clocks`)
+    clock: str = "realtime"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and 0.0 < self.speedup <= 100.0):
             raise InvalidValueError("--speedup", self.speedup, "a number in (0, 100]")
+        if self.clock not in CLOCKS:
+            raise InvalidValueError("--clock", self.clock, " or ".join(CLOCKS))
         lat, lon, alt = self.home
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
             raise InvalidValueError("--home", self.home, "LAT,LON,ALT with valid degrees")
@@ -489,8 +272,17 @@ def run_mavlink(
         raise InvalidValueError(
             "--speedup", speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for a {dt:g} s period"
         )
+    external = [v.id for v in scenario.vehicles if v.mavlink is not None]
+    if options.clock == "stepped" and external:
+        raise InvalidValueError(
+            "--clock",
+            "stepped",
+            f"realtime (vehicles {', '.join(external)} are external autopilots; only spawned "
+            "SITLs can be stepped)",
+        )
     home = GeoPoint(*options.home)
     vehicles: dict[str, LinkedVehicle] = {}
+    rows: list[tuple[Any, ...]] = []
     sitls: list[SitlProcess] = []
     try:
         with _sigterm_as_interrupt():
@@ -548,159 +340,51 @@ def run_mavlink(
                 f"{len(sitls)} SITL vehicle(s) spawned "
                 f"({'realistic ArduPlane-like' if options.realistic else 'ideal'} plant), "
                 f"{len(vehicles) - len(sitls)} external; speed-up {speedup:g}, "
-                f"control period {dt:g} s"
+                f"control period {dt:g} s, {options.clock} clock"
             )
-            rows, agents, loop = _loop(scenario, vehicles, speedup, progress)
+            n_steps = round(scenario.duration_s / dt)
+            clock: RealTimeClock | SteppedSitlClock = (
+                SteppedSitlClock(vehicles, dt, speedup)
+                if options.clock == "stepped"
+                else RealTimeClock(vehicles, dt, speedup, n_steps)
+            )
+            fleet = run_fleet(
+                scenario, {vid: lv.adapter for vid, lv in vehicles.items()}, clock,
+                rows.append, progress,
+            )  # fmt: skip
     finally:
         for lv in vehicles.values():
             with contextlib.suppress(Exception):
                 lv.adapter.close()
         for p in sitls:
             p.stop()
-    n_steps = round(scenario.duration_s / dt)
+    initial = {}
+    for vid, st in fleet.initial_states.items():
+        i = vehicles[vid].spec.initial
+        initial[vid] = {
+            "north_m": st.north_m,
+            "east_m": st.east_m,
+            "alt_m": st.alt_m,
+            "heading_rad": st.heading_rad,
+            "speed_mps": st.speed_mps,
+            "offset_from_config_m": math.hypot(st.north_m - i.north_m, st.east_m - i.east_m),
+        }
     extra = {
         "via": "mavlink",
         "speedup": speedup,
         "plant": "realistic" if options.realistic else "ideal",
         "requested_control_period_s": requested_dt,
         "control_period_note": period_note,
-        "loop": loop,
+        "loop": clock.stats(scenario.duration_s),
         "links": {vid: lv.link_stats(scenario.duration_s) for vid, lv in vehicles.items()},
+        "initial_states": initial,
     }
-    extra["initial_states"] = loop.pop("initial_states")
     return MavlinkRunResult(
-        scenario, rows, {vid: a.summary() for vid, a in agents.items()}, n_steps, extra
+        scenario, rows, {vid: a.summary() for vid, a in fleet.agents.items()}, fleet.steps, extra
     )
 
 
-def _loop(
-    scenario: Scenario,
-    vehicles: dict[str, LinkedVehicle],
-    speedup: float,
-    progress: Callable[[float], None] | None,
-) -> tuple[list[tuple[Any, ...]], dict[str, FollowerAgent], dict[str, Any]]:
-    """The agent loop (the lockstep runner's, paced in real time)."""
-    dt = scenario.dt_s
-    real_dt = dt / speedup
-    n_steps = round(scenario.duration_s / dt)
-    order = scenario.graph.topological_order()
-    follower_specs = {f.follower: f for f in scenario.followers}
-    scripted = {v.id: v.schedule for v in scenario.vehicles if v.id not in follower_specs}
-    board = PlanBoard(scripted)
-    agents: dict[str, FollowerAgent] = {}
-    commands: dict[str, HoldCommand] = {
-        vid: _first_command(lv.spec) for vid, lv in vehicles.items() if vid in scripted
-    }
-    next_segment = dict.fromkeys(scripted, 0)
-    rows: list[tuple[Any, ...]] = []
-    report_every = max(1, n_steps // 100)
-    missed = 0
-    max_late = 0.0
-    initial: dict[str, Any] = {}
-    t0 = time.monotonic()
-    k = 0
-    while k <= n_steps:
-        due = t0 + k * real_dt
-        now = time.monotonic()
-        if now < due:
-            time.sleep(due - now)  # pacing to the real-time tick (not synchronisation)
-            now = time.monotonic()
-        late = now - due
-        max_late = max(max_late, late)
-        if late >= real_dt and k > 0:  # a whole period late: skip to the current tick
-            skip = min(int(late / real_dt), n_steps - k)
-            if skip > 0:
-                missed += skip
-                k += skip
-                continue
-        t = k * dt
-        states: dict[str, VehicleState] = {}
-        for vid, lv in vehicles.items():
-            st = lv.sample(now, t, speedup)
-            if st is None:
-                raise LinkError(f"vehicle {vid}: no state telemetry")
-            states[vid] = st
-            if k % 10 == 0:
-                _check_alive(vid, lv, now)
-        if k == 0:
-            for vid, st in states.items():
-                i = vehicles[vid].spec.initial
-                initial[vid] = {
-                    "north_m": st.north_m,
-                    "east_m": st.east_m,
-                    "alt_m": st.alt_m,
-                    "heading_rad": st.heading_rad,
-                    "speed_mps": st.speed_mps,
-                    "offset_from_config_m": math.hypot(
-                        st.north_m - i.north_m, st.east_m - i.east_m
-                    ),
-                }
-            for vid, f in follower_specs.items():
-                agents[vid] = FollowerAgent(f, dt, vehicles[vid].spec.limits, states[vid])
-        for vid in order:
-            lv = vehicles[vid]
-            st = states[vid]
-            agent = agents.get(vid)
-            if agent is None:
-                schedule = scripted.get(vid, ())
-                j = next_segment[vid]
-                while j < len(schedule) and schedule[j].t_s <= t + 1e-9:
-                    seg = schedule[j]
-                    alt = seg.alt_m if seg.alt_m is not None else commands[vid].alt_m
-                    commands[vid] = HoldCommand(seg.speed_mps, seg.turn_rate_rad_s, alt)
-                    j += 1
-                next_segment[vid] = j
-                sat = _send(vid, lv, commands[vid])
-                rows.append(
-                    leader_row(t, vid, st, lv.adapter.config.limits.clamp(commands[vid])[0], sat)
-                )
-                continue
-            lst = states[agent.leader]
-            spec = agent.spec
-            sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
-            if agent.due(k):
-                cmd, _ = agent.update(t, st, lst, sp, board)
-            else:
-                cmd = agent.last[0]  # type: ignore[index]
-            sat = _send(vid, lv, cmd)
-            rows.append(agent.record(t, st, lst, sp, dt, sat))
-        board.commit()
-        if progress is not None and k % report_every == 0:
-            progress(k / n_steps if n_steps else 1.0)
-        k += 1
-    if progress is not None:
-        progress(1.0)
-    wall = time.monotonic() - t0
-    loop = {
-        "ticks": n_steps + 1,
-        "missed_ticks": missed,
-        "max_tick_late_s": max_late,
-        "wall_s": wall,
-        "achieved_speedup": scenario.duration_s / wall if wall > 0 else None,
-        "initial_states": initial,
-    }
-    return rows, agents, loop
-
-
-def _send(vid: str, lv: LinkedVehicle, cmd: HoldCommand) -> bool:
-    try:
-        return lv.adapter.send(cmd).any
-    except UavformError as e:
-        raise LinkError(f"vehicle {vid}: {e}") from e
-
-
-def _check_alive(vid: str, lv: LinkedVehicle, now: float) -> None:
-    if lv.process is not None and (why := lv.process.died()) is not None:
-        raise LinkError(f"vehicle {vid}: {why}")
-    if not lv.adapter.link_alive:
-        raise LinkError(f"vehicle {vid}: MAVLink heartbeat lost ({lv.adapter.link.config.url})")
-
-
-# ------------------------------------------------------------------------------------------
-# CLI entry
-
-
-def _home(text: str | None) -> tuple[float, float, float]:
+def parse_home(text: str | None) -> tuple[float, float, float]:
     if text is None:
         return DEFAULT_HOME
     parts = str(text).split(",")
@@ -713,47 +397,14 @@ def _home(text: str | None) -> tuple[float, float, float]:
     return vals  # type: ignore[return-value]
 
 
-def simulate(args: argparse.Namespace) -> int:
-    """``uavform simulate CONFIG --via mavlink``: run, write log.csv / summary.json / PNGs."""
-    import json
-
-    from uavform.app import config
-    from uavform.app.cli import EXIT_OK, Progress
-    from uavform.app.outputs import write_all
-
-    scenario = config.load(config.resolve(args.config), args.set or ())
-    speedup = getattr(args, "speedup", None)
-    try:
-        speedup_f = 1.0 if speedup is None else float(speedup)
-    except ValueError:
-        raise InvalidValueError("--speedup", speedup, "a number in (0, 100]") from None
-    options = MavlinkRunOptions(
-        speedup=speedup_f,
-        realistic=not getattr(args, "ideal", False),
-        home=_home(getattr(args, "home", None)),
-    )
-    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-mavlink"
-    progress = Progress(f"simulate {scenario.name} via mavlink", enabled=not args.quiet)
-    t0 = time.perf_counter()
-    result = run_mavlink(scenario, options, progress, progress.note)
-    wall = time.perf_counter() - t0
-    summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
-    loop = result.extra["loop"]
-    progress.note(
-        f"{result.steps} ticks in {wall:.1f} s wall ({loop['missed_ticks']} missed, "
-        f"max late {loop['max_tick_late_s'] * 1e3:.1f} ms)"
-    )
-    print(json.dumps({"out": str(out), **summary}, indent=2))
-    return EXIT_OK
-
-
 __all__ = [
+    "CLOCKS",
     "MIN_CONTROL_PERIOD_S",
     "MavlinkRunOptions",
     "MavlinkRunResult",
     "SitlProcess",
     "effective_scenario",
     "extrapolate",
+    "parse_home",
     "run_mavlink",
-    "simulate",
 ]

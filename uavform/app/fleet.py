@@ -1,0 +1,151 @@
+"""The fleet loop: one tick body for every way of running a formation.
+
+Every tick k (t = k·δT): the clock brings the vehicles to the tick (:meth:`FleetClock.begin`
+— lockstep: nothing to wait for; real time: pace, and skip ticks the loop is a whole period
+late for; stepped SITL: advance the vehicles' clocks and wait for their telemetry), then in
+leader-before-follower order each scripted vehicle is sent its schedule and each follower's
+:class:`~uavform.app.agent.FollowerAgent` its hold command, through the
+:class:`~uavform.autopilot.HoldingAutopilot` port — a follower sees its leader's state
+after the leader's command of this tick (:meth:`FleetClock.observe`); one log row per
+vehicle goes to ``sink``; then the clock ends the tick (:meth:`FleetClock.end` — lockstep:
+advance the simulated vehicles by δT).
+
+The lockstep runner (:mod:`uavform.app.runner`) and the MAVLink runner
+(:mod:`uavform.app.mavlink_run`) are this loop with their clocks; the loop itself does no
+I/O beyond what the vehicles and the clock do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, setpoint_at
+from uavform.autopilot import HoldingAutopilot
+from uavform.errors import InvalidValueError, LinkError
+from uavform.scenario import Scenario
+from uavform.types import HoldCommand, Saturation, VehicleState
+
+Row = tuple[Any, ...]
+
+
+class FleetClock(Protocol):
+    """How ticks meet the vehicles (lockstep, real time, stepped SITL)."""
+
+    def begin(self, k: int) -> int:
+        """Bring the vehicles to tick ``k``; returns the tick actually run (>= ``k``: a real-
+        time clock skips the ticks it is a whole period late for)."""
+        ...
+
+    def observe(self, vid: str, reference: bool) -> VehicleState:
+        """Vehicle ``vid``'s state at the tick, stamped t = k·δT; ``reference``: as a
+        scripted leader publishes it to its followers."""
+        ...
+
+    def end(self, k: int, last: bool) -> None:
+        """The tick's commands are sent (lockstep: advance the vehicles unless ``last``)."""
+        ...
+
+
+@dataclass
+class FleetRun:
+    """What the loop leaves: the agents (their summaries), the states at the first tick."""
+
+    agents: dict[str, FollowerAgent]
+    initial_states: dict[str, VehicleState]
+    steps: int
+
+
+def initial_command(scenario: Scenario, vid: str) -> HoldCommand:
+    """The hold command a vehicle flies before its first tick (its initial state's, within
+    its limits), also the base of a schedule segment that leaves the altitude unset."""
+    v = scenario.vehicle(vid)
+    i, lim = v.initial, v.limits
+    speed = min(max(i.speed_mps, lim.min_speed_mps), lim.max_speed_mps)
+    return HoldCommand(speed, i.turn_rate_rad_s, i.alt_m)
+
+
+def _send(vid: str, veh: HoldingAutopilot, cmd: HoldCommand) -> Saturation:
+    try:
+        return veh.send(cmd)
+    except LinkError as e:
+        raise LinkError(f"vehicle {vid}: {e}") from e
+
+
+def run_fleet(
+    scenario: Scenario,
+    vehicles: Mapping[str, HoldingAutopilot],
+    clock: FleetClock,
+    sink: Callable[[Row], None],
+    progress: Callable[[float], None] | None = None,
+) -> FleetRun:
+    """Fly ``scenario`` with ``vehicles`` (one per vehicle id) on ``clock``; rows to
+    ``sink`` in the order of :data:`~uavform.app.agent.LOG_COLUMNS`."""
+    dt = scenario.dt_s
+    n_steps = round(scenario.duration_s / dt)
+    follower_specs = {f.follower: f for f in scenario.followers}
+    scripted = {v.id: v.schedule for v in scenario.vehicles if v.id not in follower_specs}
+    limits = {v.id: v.limits for v in scenario.vehicles}
+    board = PlanBoard(scripted)
+    agents: dict[str, FollowerAgent] = {}
+    commands = {vid: initial_command(scenario, vid) for vid in scripted}
+    next_segment = dict.fromkeys(scripted, 0)
+    order = scenario.graph.topological_order()
+    initial: dict[str, VehicleState] = {}
+    report_every = max(1, n_steps // 200)
+    k = 0
+    while k <= n_steps:
+        k = clock.begin(k)
+        t = k * dt
+        if not agents:  # the first tick run: agents start from the vehicles' states
+            initial = {vid: clock.observe(vid, False) for vid in order}
+            for vid, f in follower_specs.items():
+                agents[vid] = FollowerAgent(f, dt, limits[vid], initial[vid])
+        for vid in order:
+            veh = vehicles[vid]
+            st = clock.observe(vid, False)
+            agent = agents.get(vid)
+            if agent is None:
+                schedule = scripted[vid]
+                j = next_segment[vid]
+                while j < len(schedule) and schedule[j].t_s <= t + 1e-9:
+                    seg = schedule[j]
+                    if seg.set_heading_rad is not None:
+                        set_heading = getattr(veh, "set_heading", None)
+                        if set_heading is None:
+                            raise InvalidValueError(
+                                f"vehicles.{vid}.schedule.{j}.set_heading_rad",
+                                seg.set_heading_rad,
+                                "not set (this vehicle cannot be re-oriented instantly)",
+                            )
+                        set_heading(seg.set_heading_rad)
+                        st = clock.observe(vid, False)
+                    alt = seg.alt_m if seg.alt_m is not None else commands[vid].alt_m
+                    commands[vid] = HoldCommand(seg.speed_mps, seg.turn_rate_rad_s, alt)
+                    j += 1
+                next_segment[vid] = j
+                cmd = commands[vid]
+                sat = _send(vid, veh, cmd)
+                sink(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
+                continue
+            lst = clock.observe(agent.leader, agent.leader in scripted)
+            spec = agent.spec
+            sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
+            if agent.due(k):
+                cmd, _ = agent.update(t, st, lst, sp, board)
+            else:
+                cmd = agent.last[0]  # type: ignore[index]
+            sat = _send(vid, veh, cmd)
+            sink(agent.record(t, st, lst, sp, dt, sat.any))
+        board.commit()
+        clock.end(k, k >= n_steps)
+        if progress is not None and k % report_every == 0:
+            progress(k / n_steps if n_steps else 1.0)
+        k += 1
+    if progress is not None:
+        progress(1.0)
+    return FleetRun(agents, initial, n_steps)
+
+
+__all__ = ["FleetClock", "FleetRun", "Row", "initial_command", "run_fleet"]
