@@ -250,3 +250,118 @@ def test_real_process_exit_code(tmp_path):
     assert proc.returncode == 2
     assert "formation.wing.setpoint.range_m: got -1" in proc.stderr
     assert not out.exists()
+
+
+# ------------------------------------------------------------------------------------------
+# --out: checked before the run, never deletes what is not a previous run's output
+
+
+def test_out_with_user_files_is_refused_and_kept(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    cfg = out / "fleet.toml"
+    cfg.write_text(CFG.read_text())
+    rc = main(["simulate", str(cfg), "--out", str(out), "--quiet", *SHORT])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--out" in err[0] and "other files" in err[0]
+    assert sorted(p.name for p in out.iterdir()) == ["fleet.toml", "notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no staging left
+
+
+def test_out_replaces_a_previous_run_and_an_empty_directory(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()  # empty: accepted
+    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots", *SHORT]) == 0
+    assert (out / ".uavform-run").is_file()
+    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots", *SHORT]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize(
+    ("make", "allowed"),
+    [
+        (lambda d: (d / "f").write_text("x") and d / "f", "existing file"),
+        (lambda d: (d / "f").write_text("x") and d / "f" / "below", "writable"),
+        (lambda d: Path("/proc/uavform-out"), "writable"),
+        (lambda d: "", "a directory path"),
+    ],
+)
+def test_bad_out_is_refused_before_the_run(tmp_path, capsys, make, allowed, monkeypatch):
+    import uavform.app.runner as runner
+
+    def never(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(runner, "run", never)
+    out = make(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    rc = main(["simulate", str(CFG), "--out", str(out), "--quiet", *SHORT])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--out" in err[0] and allowed in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_out_dot_is_the_working_directory(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "keep.txt").write_text("x")
+    rc = main(["simulate", str(CFG), "--out", ".", "--quiet", *SHORT])
+    assert rc == 2 and "other files" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]  # no hidden temp dir
+
+
+def test_report_out_is_checked_first(tmp_path, capsys, monkeypatch):
+    import uavform.app.thesis_tables as tables
+
+    monkeypatch.setattr(tables, "main", lambda *a, **k: pytest.fail("the report started"))
+    (tmp_path / "f").write_text("x")
+    assert main(["report", "thesis-tables", "--out", str(tmp_path / "f")]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_invalid_utf8_config_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(CFG.read_bytes() + b"\n# \xff\xfe\n")
+    assert main(["simulate", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "UTF-8" in err[0] and "CONFIG" in err[0]
+
+
+def test_lockstep_options_of_mavlink_runs_are_refused(capsys):
+    for opt in (["--ideal"], ["--realistic"], ["--clock", "stepped"]):
+        assert main(["simulate", str(CFG), "--quiet", *opt]) == 2
+        assert opt[0] in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "status"), [("INT", 130, "interrupted"), ("TERM", 143, "terminated")]
+)
+def test_signal_writes_what_was_logged(tmp_path, sig, code, status):
+    """SIGINT / SIGTERM in a lockstep run: exit 130 / 143, log.csv and summary.json up to the
+    signal, no hidden staging directory."""
+    import signal as _signal
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uavform.app.cli", "simulate", str(CFG), "--out", str(out),
+         "--no-plots", "--set", "scenario.duration_s=100000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:  # the run is under way once progress is reported
+            if line.rstrip().endswith("0%"):
+                break
+        proc.send_signal(getattr(_signal, f"SIG{sig}"))
+        rc = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == code
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == status and 0 <= summary["steps"] < 10_000_000
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        n = sum(1 for r in csv.DictReader(fh) if r["vehicle"] == "wing")
+    assert n == summary["steps"] + 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]

@@ -17,6 +17,7 @@ import pytest
 
 from uavform.app import config
 from uavform.app.cli import main
+from uavform.app.fleet import FleetRun
 from uavform.app.mavlink_run import (
     MIN_CONTROL_PERIOD_S,
     MavlinkRunOptions,
@@ -319,9 +320,48 @@ def test_a_dying_sitl_is_an_error_naming_the_vehicle():
                     os.kill(pid, signal.SIGKILL)
                     killed.append(pid)
 
+    rows: list = []
+    record = FleetRun()
     with pytest.raises(UavformError, match="vehicle wing") as exc:
-        run_mavlink(sc, MavlinkRunOptions(speedup=10.0, realistic=False), progress)
+        run_mavlink(
+            sc, MavlinkRunOptions(speedup=10.0, realistic=False), progress, None, rows, record
+        )
     assert killed and ("exited" in str(exc.value) or "heartbeat" in str(exc.value))
+    assert sitl_children(os.getpid()) == []
+    # the caller still has what was logged up to the fault
+    assert record.ticks_done >= 30 and len(rows) == 2 * record.ticks_done
+    assert set(record.agents) == {"wing"}
+
+
+@pytest.mark.mavlink
+def test_a_dying_sitl_leaves_the_log_up_to_the_fault(tmp_path, capsys, monkeypatch):
+    """Through the CLI: exit 1 naming the vehicle, log.csv and summary.json written up to the
+    fault (status "failed: ...")."""
+    import uavform.app.cli as cli
+
+    killed = []
+
+    class KillingProgress(cli.Progress):
+        def __call__(self, fraction: float) -> None:
+            if fraction >= 0.1 and not killed:
+                for pid in sitl_children(os.getpid()):
+                    if b"--sysid=2" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                        os.kill(pid, signal.SIGKILL)
+                        killed.append(pid)
+
+    monkeypatch.setattr(cli, "Progress", KillingProgress)
+    out = tmp_path / "o"
+    rc = main(
+        ["simulate", "ch4_c2_turns", "--via", "mavlink", "--ideal", "--speedup", "10",
+         "--clock", "stepped", "--no-plots", "--out", str(out),
+         "--set", "scenario.duration_s=30", "--set", "scenario.control_period_s=0.1"]
+    )  # fmt: skip
+    assert killed and rc == 1
+    assert "vehicle wing" in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"].startswith("failed: vehicle wing"), summary["status"]
+    assert 30 <= summary["steps"] < 300
+    assert len(wing_rows(out)) == summary["steps"] + 1
     assert sitl_children(os.getpid()) == []
 
 
@@ -348,7 +388,14 @@ def test_interrupt_stops_every_sitl(tmp_path):
             proc.wait()
     assert rc == 130
     assert not any(alive(pid) for pid in children)
-    assert not (tmp_path / "o").exists()
+    # what was logged up to the interrupt is written, and says so
+    out = tmp_path / "o"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    rows = wing_rows(out)
+    assert rows and len(rows) < 2001  # the run was cut short
+    assert summary["steps"] == round(float(rows[-1]["t_s"]) / 0.1)
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]  # no staging directory left
 
 
 RB_SHORT = ["scenario.duration_s=30", "scenario.control_period_s=0.1"]

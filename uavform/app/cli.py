@@ -21,6 +21,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from uavform.app.outputs import OutputDir, write_all
+from uavform.app.signals import Terminated, sigterm_as_interrupt
 from uavform.errors import InvalidValueError, UavformError
 
 EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT = 0, 1, 2
@@ -84,27 +86,61 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     ):
         if given:
             raise InvalidValueError(opt, "set", "only with --via mavlink")
-    from uavform.app.outputs import write_all
     from uavform.app.runner import run
 
     scenario = config.load(config.resolve(args.config), args.set or ())
-    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    out = OutputDir(args.out if args.out is not None else Path("runs") / scenario.name)
     progress = Progress(f"simulate {scenario.name}", enabled=not args.quiet)
     t0 = time.perf_counter()
-    result = run(scenario, progress)
+    result = _run_keeping_log(
+        scenario, out, args, progress, lambda rows, rec: run(scenario, progress, rows, rec)
+    )
     wall = time.perf_counter() - t0
     summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
     ratio = scenario.duration_s / wall if wall > 0 else float("inf")
     progress.note(f"{result.steps} steps in {wall:.3f} s ({ratio:.0f}x real time)")
-    print(json.dumps({"out": str(out), **summary}, indent=2))
+    print(json.dumps({"out": str(out.path), **summary}, indent=2))
     return EXIT_OK
+
+
+def _run_keeping_log(scenario, out, args, progress, go):
+    """``go(rows, record)``; if the run is cut short (a fault, Ctrl-C, SIGTERM), what it
+    logged up to then is written to ``out`` with the reason as the summary's ``status``
+    before the error goes on (exit 1, 130 or 143)."""
+    from uavform.app.fleet import FleetRun
+    from uavform.app.outputs import write_all
+    from uavform.app.runner import RunResult
+
+    rows: list = []
+    record = FleetRun()
+    try:
+        return go(rows, record)
+    except (KeyboardInterrupt, UavformError) as e:
+        if isinstance(e, InvalidValueError) or not record.ticks_done:
+            out.discard()
+            raise
+        status = (
+            "terminated"
+            if isinstance(e, Terminated)
+            else "interrupted"
+            if isinstance(e, KeyboardInterrupt)
+            else f"failed: {e}"
+        )
+        partial = RunResult.from_fleet(scenario, rows, record, status)
+        write_all(partial, out, plots=not args.no_plots)
+        progress.note(
+            f"{status}: the {record.ticks_done} of {record.ticks} ticks logged are in {out.path}"
+        )
+        raise
+    except BaseException:
+        out.discard()
+        raise
 
 
 def _simulate_via_mavlink(args: argparse.Namespace) -> int:
     """``simulate CONFIG --via mavlink``: run, write log.csv / summary.json / PNGs."""
     from uavform.app import config
     from uavform.app.mavlink_run import MavlinkRunOptions, parse_home, run_mavlink
-    from uavform.app.outputs import write_all
 
     scenario = config.load(config.resolve(args.config), args.set or ())
     try:
@@ -117,10 +153,16 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
         home=parse_home(args.home),
         clock=args.clock or "realtime",
     )
-    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-mavlink"
+    out = OutputDir(args.out if args.out is not None else Path("runs") / f"{scenario.name}-mavlink")
     progress = Progress(f"simulate {scenario.name} via mavlink", enabled=not args.quiet)
     t0 = time.perf_counter()
-    result = run_mavlink(scenario, options, progress, progress.note)
+    result = _run_keeping_log(
+        scenario,
+        out,
+        args,
+        progress,
+        lambda rows, rec: run_mavlink(scenario, options, progress, progress.note, rows, rec),
+    )
     wall = time.perf_counter() - t0
     summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
     loop = result.extra["loop"]
@@ -128,7 +170,7 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
         f"{result.steps} ticks in {wall:.1f} s wall ({loop['clock']} clock, "
         f"{loop['missed_ticks']} missed, max late {loop['max_tick_late_s'] * 1e3:.1f} ms)"
     )
-    print(json.dumps({"out": str(out), **summary}, indent=2))
+    print(json.dumps({"out": str(out.path), **summary}, indent=2))
     return EXIT_OK
 
 
@@ -138,7 +180,13 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     mod = importlib.import_module("uavform.app.thesis_tables")
-    return int(mod.main(["--out", args.out] if args.out else []) or 0)
+    if args.out is None:
+        return int(mod.main([]) or 0)
+    with OutputDir(args.out) as out:  # checked before the (minutes-long) computation
+        assert out.tmp is not None
+        rc = int(mod.main(["--out", str(out.tmp)]) or 0)
+        out.commit()
+    return rc
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,13 +258,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        with sigterm_as_interrupt():
+            return int(args.func(args))
     except InvalidValueError as e:
         print(f"uavform: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except UavformError as e:
         print(f"uavform: error: {e}", file=sys.stderr)
         return EXIT_RUNTIME
+    except Terminated:
+        print("uavform: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("uavform: interrupted", file=sys.stderr)
         return 130

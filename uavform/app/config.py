@@ -371,6 +371,10 @@ def load_dict(path: str | Path) -> dict[str, Any]:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError("CONFIG", str(p), f"a readable TOML file ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            "CONFIG", str(p), f"a UTF-8 TOML file (invalid byte at offset {e.start})"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

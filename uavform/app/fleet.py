@@ -18,7 +18,7 @@ I/O beyond what the vehicles and the clock do.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, setpoint_at
@@ -50,11 +50,20 @@ class FleetClock(Protocol):
 
 @dataclass
 class FleetRun:
-    """What the loop leaves: the agents (their summaries), the states at the first tick."""
+    """What the loop leaves — filled in as it runs, so a caller holding it still has the
+    agents (their summaries) and the count of ticks done when the run is cut short."""
 
-    agents: dict[str, FollowerAgent]
-    initial_states: dict[str, VehicleState]
-    steps: int
+    agents: dict[str, FollowerAgent] = field(default_factory=dict)
+    initial_states: dict[str, VehicleState] = field(default_factory=dict)
+    #: ticks completed (the last one logged is t = (ticks_done - 1)·δT)
+    ticks_done: int = 0
+    #: ticks a complete run has (duration / δT + 1)
+    ticks: int = 0
+
+    @property
+    def steps(self) -> int:
+        """Control periods simulated (a complete run: duration / δT)."""
+        return max(0, self.ticks_done - 1)
 
 
 def initial_command(scenario: Scenario, vid: str) -> HoldCommand:
@@ -79,29 +88,33 @@ def run_fleet(
     clock: FleetClock,
     sink: Callable[[Row], None],
     progress: Callable[[float], None] | None = None,
+    record: FleetRun | None = None,
 ) -> FleetRun:
     """Fly ``scenario`` with ``vehicles`` (one per vehicle id) on ``clock``; rows to
-    ``sink`` in the order of :data:`~uavform.app.agent.LOG_COLUMNS`."""
+    ``sink`` in the order of :data:`~uavform.app.agent.LOG_COLUMNS`; returns ``record``
+    (a new :class:`FleetRun` if None), kept up to date tick by tick."""
     dt = scenario.dt_s
     n_steps = round(scenario.duration_s / dt)
     follower_specs = {f.follower: f for f in scenario.followers}
     scripted = {v.id: v.schedule for v in scenario.vehicles if v.id not in follower_specs}
     limits = {v.id: v.limits for v in scenario.vehicles}
     board = PlanBoard(scripted)
-    agents: dict[str, FollowerAgent] = {}
+    fleet = record if record is not None else FleetRun()
+    fleet.ticks = n_steps + 1
+    agents = fleet.agents
     commands = {vid: initial_command(scenario, vid) for vid in scripted}
     next_segment = dict.fromkeys(scripted, 0)
     order = scenario.graph.topological_order()
-    initial: dict[str, VehicleState] = {}
     report_every = max(1, n_steps // 200)
     k = 0
     while k <= n_steps:
         k = clock.begin(k)
         t = k * dt
-        if not agents:  # the first tick run: agents start from the vehicles' states
+        if not fleet.initial_states:  # the first tick: agents start from the vehicles' states
             initial = {vid: clock.observe(vid, False) for vid in order}
             for vid, f in follower_specs.items():
                 agents[vid] = FollowerAgent(f, dt, limits[vid], initial[vid])
+            fleet.initial_states.update(initial)
         for vid in order:
             veh = vehicles[vid]
             st = clock.observe(vid, False)
@@ -139,13 +152,14 @@ def run_fleet(
             sat = _send(vid, veh, cmd)
             sink(agent.record(t, st, lst, sp, dt, sat.any))
         board.commit()
+        fleet.ticks_done = k + 1
         clock.end(k, k >= n_steps)
         if progress is not None and k % report_every == 0:
             progress(k / n_steps if n_steps else 1.0)
         k += 1
     if progress is not None:
         progress(1.0)
-    return FleetRun(agents, initial, n_steps)
+    return fleet
 
 
 __all__ = ["FleetClock", "FleetRun", "Row", "initial_command", "run_fleet"]

@@ -29,17 +29,16 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from uavform.app.agent import segment_at
-from uavform.app.fleet import run_fleet
+from uavform.app.fleet import FleetRun, run_fleet
 from uavform.app.mavlink_clocks import (
     LinkedVehicle,
     RealTimeClock,
@@ -47,6 +46,7 @@ from uavform.app.mavlink_clocks import (
     extrapolate,
 )
 from uavform.app.runner import RunResult
+from uavform.app.signals import sigterm_as_interrupt
 from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario, VehicleSpec
@@ -198,23 +198,6 @@ def _first_command(v: VehicleSpec) -> HoldCommand:
     return HoldCommand(speed, turn, alt)
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM ends the run like Ctrl-C (clean shutdown of the children)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 # ------------------------------------------------------------------------------------------
 # the run
 
@@ -254,9 +237,12 @@ def run_mavlink(
     options: MavlinkRunOptions,
     progress: Callable[[float], None] | None = None,
     note: Callable[[str], None] | None = None,
+    rows: list[tuple[Any, ...]] | None = None,
+    record: FleetRun | None = None,
 ) -> MavlinkRunResult:
     """Run ``scenario`` over MAVLink (module docstring); every child process is stopped and
-    reaped before this returns or raises."""
+    reaped before this returns or raises.  A caller that passes ``rows`` and ``record``
+    keeps what was logged up to a fault or an interrupt."""
     from bridges.mavlink import GeoPoint
 
     say = note or (lambda _text: None)
@@ -282,10 +268,10 @@ def run_mavlink(
         )
     home = GeoPoint(*options.home)
     vehicles: dict[str, LinkedVehicle] = {}
-    rows: list[tuple[Any, ...]] = []
+    rows = [] if rows is None else rows
     sitls: list[SitlProcess] = []
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             # 1. spawn the SITL children (they wait for 'start')
             sysids = iter(range(1, 256))
             taken = {v.mavlink.sysid for v in scenario.vehicles if v.mavlink and v.mavlink.sysid}
@@ -350,7 +336,7 @@ def run_mavlink(
             )
             fleet = run_fleet(
                 scenario, {vid: lv.adapter for vid, lv in vehicles.items()}, clock,
-                rows.append, progress,
+                rows.append, progress, record,
             )  # fmt: skip
     finally:
         for lv in vehicles.values():
@@ -380,7 +366,11 @@ def run_mavlink(
         "initial_states": initial,
     }
     return MavlinkRunResult(
-        scenario, rows, {vid: a.summary() for vid, a in fleet.agents.items()}, fleet.steps, extra
+        scenario,
+        rows,
+        {vid: a.summary() for vid, a in fleet.agents.items()},
+        fleet.steps,
+        extra=extra,
     )
 
 

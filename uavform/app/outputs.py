@@ -14,31 +14,87 @@ from pathlib import Path
 from typing import Any
 
 from uavform.app.runner import LOG_COLUMNS, RunResult
+from uavform.errors import InvalidValueError
+
+#: written into every run's output directory: only a directory holding it (or an empty one)
+#: is ever replaced by a new run's output
+RUN_MARKER = ".uavform-run"
+
+
+class OutputDir:
+    """A run's output directory, checked and staged *before* the run: ``out`` must be new, an
+    empty directory or a previous uavform run's output (it holds :data:`RUN_MARKER`); the
+    new output is written into a temporary directory beside it, which :meth:`commit` puts in
+    its place (the previous output is kept until the new one is complete) and
+    :meth:`discard` removes — no partial or hidden directory is left behind, and no user
+    file is ever deleted.  Bad paths raise :class:`InvalidValueError` naming ``option``."""
+
+    def __init__(self, out: str | os.PathLike[str], option: str = "--out") -> None:
+        if str(out).strip() == "":
+            raise InvalidValueError(option, str(out), "a directory path")
+        path = Path(os.path.abspath(out))
+        self.option = option
+        self.path = path
+        if path.exists() or path.is_symlink():
+            if not path.is_dir():
+                raise InvalidValueError(
+                    option, str(path), "a directory path (this is an existing file)"
+                )
+            if not (path / RUN_MARKER).is_file() and any(path.iterdir()):
+                raise InvalidValueError(
+                    option,
+                    str(path),
+                    "a new or empty directory, or a previous uavform run's output (one that "
+                    f"holds {RUN_MARKER}); this one holds other files",
+                )
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+        except OSError as e:
+            raise InvalidValueError(
+                option, str(path), f"a path in a writable directory ({e.strerror or e})"
+            ) from None
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the result is an ordinary dir
+        self.tmp: Path | None = tmp
+
+    def commit(self) -> Path:
+        """Put the staged output in place of ``path`` (a previous run's output is replaced)."""
+        tmp = self.tmp
+        if tmp is None:
+            raise RuntimeError("OutputDir already committed or discarded")
+        (tmp / RUN_MARKER).write_text("uavform run output; replaced by the next run\n")
+        old = None
+        if self.path.exists():
+            old = self.path.parent / f"{tmp.name}.old"
+            self.path.rename(old)
+        tmp.rename(self.path)
+        self.tmp = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.path
+
+    def discard(self) -> None:
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self.tmp = None
+
+    def __enter__(self) -> OutputDir:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
 
 
 @contextmanager
 def atomic_directory(out: Path) -> Iterator[Path]:
-    """Yield a fresh temporary directory beside ``out``; on success it replaces ``out``
-    (a previous ``out`` is kept until the new one is complete), on failure it is removed —
-    no partial output directory is ever left behind."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the result is an ordinary dir
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        out.rename(old)
-    tmp.rename(out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    """Yield a staged directory for ``out`` (:class:`OutputDir`); on success it replaces
+    ``out``, on failure it is removed."""
+    with OutputDir(out) as staged:
+        assert staged.tmp is not None
+        yield staged.tmp
+        staged.commit()
 
 
 def write_log(result: RunResult, path: Path) -> None:
@@ -161,14 +217,23 @@ def _save(fig: Any, path: Path, plt: Any) -> Path:
 
 
 def write_all(
-    result: RunResult, out: Path, plots: bool = True, note: Callable[[str], None] | None = None
+    result: RunResult,
+    out: Path | OutputDir,
+    plots: bool = True,
+    note: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Write every output into ``out`` atomically; returns the summary."""
-    with atomic_directory(out) as tmp:
+    """Write every output into ``out`` (a path, or a directory staged before the run)
+    atomically; returns the summary."""
+    staged = out if isinstance(out, OutputDir) else OutputDir(out)
+    with staged:
+        tmp = staged.tmp
+        if tmp is None:
+            raise RuntimeError("OutputDir already committed or discarded")
         write_log(result, tmp / "log.csv")
         summary = write_summary(result, tmp / "summary.json")
-        if plots:
+        if plots and result.rows:
             if note:
                 note("plotting")
             write_plots(result, tmp)
+        staged.commit()
     return summary

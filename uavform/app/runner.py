@@ -16,7 +16,7 @@ from typing import Any
 
 from sim.vehicle import InitialState, SimVehicle
 from uavform.app.agent import LOG_COLUMNS, FollowerSummary
-from uavform.app.fleet import run_fleet
+from uavform.app.fleet import FleetRun, run_fleet
 from uavform.scenario import Scenario, VehicleSpec
 from uavform.types import VehicleState
 
@@ -27,11 +27,24 @@ class RunResult:
     rows: list[tuple[Any, ...]]
     followers: dict[str, FollowerSummary]
     steps: int
+    #: "complete", or why the run ended early ("interrupted", "terminated", "failed: ...")
+    status: str = "complete"
+
+    @classmethod
+    def from_fleet(
+        cls, scenario: Scenario, rows: list[tuple[Any, ...]], fleet: FleetRun, status: str
+    ) -> RunResult:
+        """What a run left (complete or cut short): its rows and its agents' summaries."""
+        return cls(
+            scenario, rows, {v: a.summary() for v, a in fleet.agents.items()}, fleet.steps, status
+        )
 
     def summary(self) -> dict[str, Any]:
         controllers = sorted({f.controller for f in self.followers.values()})
         return {
             "scenario": self.scenario.name,
+            "status": self.status,
+            "steps": self.steps,
             "controller": controllers[0] if len(controllers) == 1 else controllers,
             "duration_s": self.scenario.duration_s,
             "control_period_s": self.scenario.dt_s,
@@ -73,15 +86,20 @@ class LockstepClock:
                 veh.advance()
 
 
-def run(scenario: Scenario, progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run a scenario to its end; returns the log rows and per-follower summaries."""
+def run(
+    scenario: Scenario,
+    progress: Callable[[float], None] | None = None,
+    rows: list[tuple[Any, ...]] | None = None,
+    record: FleetRun | None = None,
+) -> RunResult:
+    """Run a scenario to its end; returns the log rows and per-follower summaries.  A
+    caller that passes ``rows`` and ``record`` keeps what was logged if the run is cut
+    short (:meth:`RunResult.from_fleet`)."""
     dt = scenario.dt_s
     vehicles = {v.id: make_vehicle(v, dt, scenario.substeps) for v in scenario.vehicles}
-    rows: list[tuple[Any, ...]] = []
-    fleet = run_fleet(scenario, vehicles, LockstepClock(vehicles), rows.append, progress)
-    return RunResult(
-        scenario, rows, {vid: a.summary() for vid, a in fleet.agents.items()}, fleet.steps
-    )
+    rows = [] if rows is None else rows
+    fleet = run_fleet(scenario, vehicles, LockstepClock(vehicles), rows.append, progress, record)
+    return RunResult.from_fleet(scenario, rows, fleet, "complete")
 
 
 __all__ = ["LOG_COLUMNS", "LockstepClock", "RunResult", "make_vehicle", "run"]
