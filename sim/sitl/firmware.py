@@ -167,6 +167,8 @@ class Emulator:
         if c.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(c)
         if c.command == mav.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(c.param1) and math.isfinite(c.param2)):
+                return DENIED  # ArduPilot: NaN in a used parameter
             if not (int(c.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
                 return UNSUPPORTED
             return ACCEPTED if self.set_mode(int(c.param2)) else FAILED
@@ -356,6 +358,8 @@ class PlaneEmulator(Emulator):
                 return FAILED
             if not (math.isfinite(c.param1) and math.isfinite(c.param2)):
                 return DENIED
+            if not math.isfinite(c.param3):  # the slew rate is used: NaN is DENIED
+                return DENIED
             if int(c.param1) != mav.SPEED_TYPE_AIRSPEED:
                 return DENIED
             lim = self.limits
@@ -366,13 +370,13 @@ class PlaneEmulator(Emulator):
             self.g_airspeed_target = c.param2
             if self.g_airspeed_now is None:
                 self.g_airspeed_now = self.cruise_mps
-            accel = c.param3 if math.isfinite(c.param3) else 0.0
+            accel = c.param3
             self.g_airspeed_accel = 1000.0 if accel == 0.0 else abs(accel)
             return ACCEPTED
         if cmd == MAV_CMD_GUIDED_CHANGE_ALTITUDE:
             if self.mode != PlaneMode.GUIDED:
                 return FAILED
-            if not math.isfinite(c.z) or c.z in (-1.0, 0.0):
+            if not (math.isfinite(c.z) and math.isfinite(c.param3)) or c.z in (-1.0, 0.0):
                 return DENIED
             if c.frame in (
                 mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -386,7 +390,7 @@ class PlaneEmulator(Emulator):
             self.g_alt_target = target
             if self.g_alt_now is None:
                 self.g_alt_now = self.s.alt_m
-            rate = c.param3 if math.isfinite(c.param3) else 0.0
+            rate = c.param3
             # altitude.cpp adds rate×Δt in *centimetres* per update: p3 ≠ 0 crawls at p3 cm/s
             self.g_alt_rate = 10.0 if rate == 0.0 else 0.01 * abs(rate)
             return ACCEPTED
@@ -394,6 +398,8 @@ class PlaneEmulator(Emulator):
             if self.mode != PlaneMode.GUIDED:
                 return FAILED
             if not (math.isfinite(c.param1) and math.isfinite(c.param2)):
+                return DENIED
+            if not math.isfinite(c.param3):  # the lateral-acceleration limit is used
                 return DENIED
             if c.param2 < 0.0 or c.param2 >= 360.0:
                 return DENIED
@@ -407,7 +413,7 @@ class PlaneEmulator(Emulator):
                 self.g_heading = None
                 return ACCEPTED if kind == 2 else DENIED
             self.g_heading = wrap_pi(math.radians(c.param2))
-            accel = c.param3 if math.isfinite(c.param3) else 0.0
+            accel = c.param3
             self.g_heading_accel = max(accel, 0.05)
             return ACCEPTED
         if cmd == mav.MAV_CMD_NAV_LOITER_UNLIM:

@@ -119,6 +119,7 @@ class SitlStats:
     rx_unhandled: int = 0
     rx_wrong_target: int = 0
     rx_nan: int = 0
+    rx_handler_errors: int = 0  # a message whose handling raised (counted, loop goes on)
     rx_unsigned_rejected: int = 0
     rx_bad_signature: int = 0
     tx_messages: int = 0
@@ -368,7 +369,10 @@ class _Vehicle:
             peer.parser = _Peer(addr, self.cfg.signing_key).parser
             return
         for m in msgs:
-            self._on_message(m)
+            try:
+                self._on_message(m)
+            except Exception:  # no field value may stop the loop (and every vehicle of it)
+                st["rx_handler_errors"] += 1
 
     def _on_message(self, m: Any) -> None:
         st = self.stats

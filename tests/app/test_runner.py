@@ -184,3 +184,46 @@ def test_speed_rate_limited_autopilot_needs_a_stiffer_range_loop():
     stiff = [*sets, "formation.wing.controller.settings.k1=4.0"]
     tuned = run(config.load(config.resolve("ch4_c2_turns"), stiff)).followers["wing"]
     assert tuned.settle_time_s is not None and tuned.settle_time_s < 180.0
+
+
+@pytest.mark.parametrize(
+    ("name", "follower"),
+    [
+        ("ch6_651_tracking", "kanayama"),
+        ("ch6_651_tracking", "samson"),
+        ("ch6_651_tracking", "fsc_mpc"),
+        ("ch6_652_stabilization", "a2"),
+        ("ch7_reconfiguration", "r2"),
+    ],
+)
+def test_offset_controllers_take_a_range_bearing_setpoint(name, follower):
+    """Controllers written for leader-frame offsets fly a {range_m, bearing_rad} set point
+    as its equivalent offset (it crashed at t = 0 with AttributeError: forward_m)."""
+    from uavform.types import LeaderFrameOffset
+
+    base = [f"scenario.duration_s={4.0 if 'ch7' not in name else 8.0}"]
+    sc = config.load(config.resolve(name), base)
+    sp = next(f for f in sc.followers if f.follower == follower).setpoint
+    off = LeaderFrameOffset(-3.0, 4.0) if sp.forward_m == sp.right_m == 0.0 else sp
+    as_sp = off.to_setpoint()
+    by_offset = run(
+        config.load(
+            config.resolve(name),
+            [*base, f"formation.{follower}.setpoint={{forward_m = {off.forward_m!r}, "
+                    f"right_m = {off.right_m!r}}}",
+             f"formation.{follower}.setpoint_changes=[]"],
+        )
+    )  # fmt: skip
+    by_range = run(
+        config.load(
+            config.resolve(name),
+            [*base, f"formation.{follower}.setpoint={{range_m = {as_sp.range_m!r}, "
+                    f"bearing_rad = {as_sp.bearing_rad!r}}}",
+             f"formation.{follower}.setpoint_changes=[]"],
+        )
+    )  # fmt: skip
+    a = [r for r in by_offset.rows if r[1] == follower]
+    b = [r for r in by_range.rows if r[1] == follower]
+    assert len(a) == len(b) > 10
+    for ra, rb in zip(a, b, strict=True):  # the same flight up to the conversion's rounding
+        assert ra[2] == pytest.approx(rb[2], abs=1e-6) and ra[3] == pytest.approx(rb[3], abs=1e-6)

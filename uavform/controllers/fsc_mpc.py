@@ -266,6 +266,7 @@ class FscMpcController(SettingsController):
     """
 
     leader_input: ClassVar[type] = LeaderPlan
+    setpoint_input: ClassVar[type] = LeaderFrameOffset  # (l, η) converted by the agent
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
     settings_type = FscMpcSettings

@@ -122,6 +122,7 @@ class SBCController(SettingsController):
     """
 
     leader_input: ClassVar[type] = VehicleState
+    setpoint_input: ClassVar[type] = FormationSetpoint  # offsets converted by the agent
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
     name: ClassVar[str] = "SBC"
 

@@ -191,6 +191,7 @@ class _ErrorTracker(SettingsController):
     """A tracking law on the robot-frame error (6.3) to the (virtual) reference (7.1)."""
 
     leader_input: ClassVar[type[VehicleState]] = VehicleState
+    setpoint_input: ClassVar[type] = LeaderFrameOffset  # (l, η) converted by the agent
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
     def law(self, xe: float, ye: float, te: float, vr: float, wr: float) -> tuple[float, float]:
@@ -276,6 +277,7 @@ class AicardiController(SettingsController):
     At l = 0, φ := 0 (:func:`polar_coordinates`); sin α / α → 1 at α = 0."""
 
     leader_input: ClassVar[type[VehicleState]] = VehicleState
+    setpoint_input: ClassVar[type] = LeaderFrameOffset  # (l, η) converted by the agent
     output_kind: ClassVar[OutputKind] = OutputKind.VELOCITY
 
     settings_type = AicardiSettings
