@@ -126,6 +126,8 @@ class LinkedVehicle:
 class _PacedClock:
     """Shared by both clocks: the states sampled at the tick, pacing, statistics."""
 
+    name = "?"  # the clock's name in the summary
+
     def __init__(self, vehicles: dict[str, LinkedVehicle], dt_s: float, speedup: float) -> None:
         self.vehicles = vehicles
         self.dt_s = dt_s
@@ -166,8 +168,6 @@ class _PacedClock:
             "wall_s": wall,
             "achieved_speedup": duration_s / wall if wall > 0 else None,
         }
-
-    name = "?"
 
 
 class RealTimeClock(_PacedClock):
