@@ -18,8 +18,9 @@ import importlib
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from uavform.app.outputs import OutputDir, write_all
 from uavform.app.signals import Terminated, sigterm_as_interrupt
@@ -103,7 +104,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _run_keeping_log(scenario, out, args, progress, go):
+def _run_keeping_log(
+    scenario: Any,
+    out: OutputDir,
+    args: argparse.Namespace,
+    progress: Progress,
+    go: Callable[[list, Any], Any],
+) -> Any:
     """``go(rows, record)``; if the run is cut short (a fault, Ctrl-C, SIGTERM), what it
     logged up to then is written to ``out`` with the reason as the summary's ``status``
     before the error goes on (exit 1, 130 or 143)."""
