@@ -115,7 +115,6 @@ def _run_keeping_log(
     logged up to then is written to ``out`` with the reason as the summary's ``status``
     before the error goes on (exit 1, 130 or 143)."""
     from uavform.app.fleet import FleetRun
-    from uavform.app.outputs import write_all
     from uavform.app.runner import RunResult
 
     rows: list = []

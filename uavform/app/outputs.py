@@ -8,8 +8,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -85,16 +84,6 @@ class OutputDir:
 
     def __exit__(self, *exc: object) -> None:
         self.discard()
-
-
-@contextmanager
-def atomic_directory(out: Path) -> Iterator[Path]:
-    """Yield a staged directory for ``out`` (:class:`OutputDir`); on success it replaces
-    ``out``, on failure it is removed."""
-    with OutputDir(out) as staged:
-        assert staged.tmp is not None
-        yield staged.tmp
-        staged.commit()
 
 
 def write_log(result: RunResult, path: Path) -> None:
