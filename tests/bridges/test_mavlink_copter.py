@@ -93,8 +93,15 @@ def test_bring_up_from_the_ground_then_velocity_and_yaw_rate_hold():
 
             # converges to the hold commands: V along the heading, ω, altitude by the vz loop
             assert ap.link.wait_until(lambda: near(3.0, 0.25, 12.0), 15.0), ap.latest_state()
-            truth = h.state()
-            assert abs(truth.speed_mps - 3.0) < 0.1 and abs(truth.alt_m - 12.0) < 0.3
+
+            # and so does the vehicle itself (waited for too: the adapter's dead-reckoned
+            # state and the SITL's truth are two samples at different instants, and under
+            # load the first can be inside the tolerance a step before the second)
+            def truth_near() -> bool:
+                t = h.state()
+                return abs(t.speed_mps - 3.0) < 0.1 and abs(t.alt_m - 12.0) < 0.3
+
+            assert srv.wait_for(truth_near, 15.0), h.state()
             ap.send(HoldCommand(-2.0, -0.4, 8.0))  # backwards, other turn, descend
             assert ap.link.wait_until(lambda: near(-2.0, -0.4, 8.0), 15.0), ap.latest_state()
             # the path is the unicycle's: radius |V/ω| = 5 m about a fixed centre
