@@ -22,6 +22,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from bridges.mavlink.clock import ClockSync
 from bridges.mavlink.geodetic import GeoPoint, LocalFrame
@@ -95,6 +96,8 @@ class MavlinkAutopilot:
     hold_mode: int = -1
     takeoff_mode: int | None = None
     firmware_name = "generic"
+    #: the modes a run may leave the vehicle in when it ends early ("loiter", "rtl")
+    safe_modes: ClassVar[dict[str, int]] = {}
 
     def __init__(self, config: AdapterConfig) -> None:
         self.config = config
@@ -241,6 +244,17 @@ class MavlinkAutopilot:
                 f"mode {custom_mode} ACCEPTED but no HEARTBEAT showed it within {timeout_s} s "
                 f"(custom_mode {self.status.custom_mode})"
             )
+
+    def enter_safe_mode(self, name: str, timeout_s: float = 5.0) -> None:
+        """Stop streaming hold set points and switch to safe mode ``name`` (one of
+        :attr:`safe_modes`: the vehicle then flies on its own when the run ends early)."""
+        mode = self.safe_modes.get(name)
+        if mode is None:
+            raise InvalidValueError(
+                "safe_mode", name, " or ".join(self.safe_modes) or "none (no safe mode known)"
+            )
+        self._in_hold = False
+        self.set_mode(mode, timeout_s)
 
     def arm(self, timeout_s: float = 10.0) -> None:
         """Arm (retrying TEMPORARILY_REJECTED / FAILED until ``timeout_s``), wait for armed."""

@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 from bridges.mavlink import units
 from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
@@ -116,6 +117,7 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
     """ArduPlane in GUIDED: speed, turn-rate and altitude holds (4.3)."""
 
     hold_mode = PlaneMode.GUIDED
+    safe_modes: ClassVar[dict[str, int]] = {"loiter": PlaneMode.LOITER, "rtl": PlaneMode.RTL}
     takeoff_mode = PlaneMode.TAKEOFF
     firmware_name = "ArduPlane"
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
 from uavform.errors import InvalidValueError
@@ -107,6 +108,7 @@ class VelocityYawRateAutopilot(MavlinkAutopilot):
 
 class ArduRoverAutopilot(VelocityYawRateAutopilot):
     hold_mode = RoverMode.GUIDED
+    safe_modes: ClassVar[dict[str, int]] = {"loiter": RoverMode.HOLD, "rtl": RoverMode.RTL}
     firmware_name = "ArduRover"
 
     def _takeoff(self, alt_m: float, timeout_s: float) -> None:
@@ -115,6 +117,7 @@ class ArduRoverAutopilot(VelocityYawRateAutopilot):
 
 class ArduCopterAutopilot(VelocityYawRateAutopilot):
     hold_mode = CopterMode.GUIDED
+    safe_modes: ClassVar[dict[str, int]] = {"loiter": CopterMode.LOITER, "rtl": CopterMode.RTL}
     firmware_name = "ArduCopter"
     controls_altitude = True
 

@@ -240,6 +240,11 @@ class MavlinkLink:
         t = self.last_heartbeat_local_s
         return t is not None and time.monotonic() - t < self.config.heartbeat_timeout_s
 
+    def note_alive(self) -> None:
+        """Count the vehicle as heard from now (a stepped SITL's end-of-step barrier is its
+        liveness signal: between steps its clock, and so its HEARTBEAT, stands still)."""
+        self.last_heartbeat_local_s = time.monotonic()
+
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait (on received messages) until ``predicate()`` is true; False on timeout."""
         deadline = time.monotonic() + timeout_s

@@ -5,6 +5,8 @@
                                           [--clock realtime|stepped]
     uavform simulate --list
     uavform sitl ...                 (MAVLink SITL vehicles; see ``uavform sitl --help``)
+    uavform agent CONFIG --vehicle ID [--mavlink URL] [--zenoh-connect EP] [--clock ...]
+    uavform fly CONFIG [--speedup X] [--clock realtime|stepped] [--out DIR]
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
 
 Exit codes: 0 success, 1 runtime failure, 2 bad input (one line naming the field, the
@@ -180,6 +182,136 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _speedup(text: str | None) -> float:
+    try:
+        return 1.0 if text is None else float(text)
+    except ValueError:
+        raise InvalidValueError("--speedup", text, "a number in (0, 100]") from None
+
+
+def _zenoh_settings(args: argparse.Namespace) -> Any:
+    from bridges.zenoh import ZenohSettings
+
+    kw: dict[str, Any] = {"mode": args.zenoh_mode}
+    if args.zenoh_connect:
+        kw["connect"] = tuple(args.zenoh_connect)
+    if args.zenoh_listen:
+        kw["listen"] = tuple(args.zenoh_listen)
+    if args.zenoh_config:
+        kw["config_file"] = args.zenoh_config
+    return ZenohSettings(**kw)
+
+
+def _add_zenoh_arguments(p: argparse.ArgumentParser, listen_default: str) -> None:
+    z = p.add_argument_group("Zenoh (docs/zenoh.md)")
+    z.add_argument("--zenoh-mode", default="peer", choices=("peer", "client", "router"))
+    z.add_argument(
+        "--zenoh-connect", action="append", metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)",
+    )  # fmt: skip
+    z.add_argument(
+        "--zenoh-listen", action="append", metavar="ENDPOINT",
+        help=f"endpoint to listen on (repeatable; default {listen_default})",
+    )  # fmt: skip
+    z.add_argument(
+        "--zenoh-config", metavar="FILE",
+        help="a Zenoh JSON5 configuration read first (access control, TLS)",
+    )  # fmt: skip
+
+
+def _cmd_agent(args: argparse.Namespace) -> int:
+    """``agent CONFIG --vehicle ID``: one vehicle of a distributed fleet."""
+    from uavform.app import config
+    from uavform.app.fly import fleet_name, watch_stdin_then_terminate
+    from uavform.app.mavlink_run import parse_home
+    from uavform.app.zenoh_agent import AgentOptions, run_agent
+
+    if args.control_stdin:
+        watch_stdin_then_terminate()
+    scenario = config.load(config.resolve(args.config), args.set or ())
+    try:
+        epoch = None if args.epoch is None else float(args.epoch)
+    except ValueError:
+        raise InvalidValueError("--epoch", args.epoch, "UTC seconds") from None
+    options = AgentOptions(
+        vehicle=args.vehicle,
+        fleet=args.fleet or fleet_name(scenario),
+        zenoh=_zenoh_settings(args),
+        speedup=_speedup(args.speedup),
+        realistic=not args.ideal,
+        home=parse_home(args.home),
+        clock=args.clock,
+        mavlink_url=args.mavlink,
+        epoch_unix_s=epoch,
+        safe_mode=args.safe_mode,
+    )
+    if options.vehicle not in {v.id for v in scenario.vehicles}:
+        raise InvalidValueError(
+            "--vehicle", options.vehicle, "one of " + ", ".join(v.id for v in scenario.vehicles)
+        )
+    out = OutputDir(
+        args.out if args.out is not None else Path("runs") / f"{scenario.name}-{args.vehicle}"
+    )
+    progress = Progress(f"agent {args.vehicle}", enabled=not args.quiet)
+    result = _run_keeping_log(
+        scenario, out, args, progress,
+        lambda rows, rec: run_agent(scenario, options, progress, progress.note, rows, rec),
+    )  # fmt: skip
+    summary = write_all(result, out, plots=False, note=progress.note)
+    if not args.quiet:
+        print(json.dumps({"out": str(out.path), **summary}, indent=2))
+    return EXIT_OK
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    """``fly CONFIG``: the fleet as one agent process per vehicle over Zenoh."""
+    from uavform.app import config
+    from uavform.app.fly import FlyOptions, fleet_name, fly_result, run_fly
+    from uavform.app.mavlink_run import parse_home
+
+    path = config.resolve(args.config)
+    scenario = config.load(path, args.set or ())
+    parse_home(args.home)  # checked here, passed on as given
+    options = FlyOptions(
+        speedup=_speedup(args.speedup),
+        clock=args.clock,
+        realistic=not args.ideal,
+        home=args.home,
+        overrides=tuple(args.set or ()),
+    )
+    from uavform.app.zenoh_agent import AgentOptions
+
+    AgentOptions(vehicle="x", fleet=fleet_name(scenario), speedup=options.speedup)  # checks
+    out = OutputDir(args.out if args.out is not None else Path("runs") / f"{scenario.name}-fly")
+    progress = Progress(f"fly {scenario.name}", enabled=not args.quiet)
+    rows: list = []
+    state: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    with out:
+        assert out.tmp is not None
+        try:
+            result = run_fly(
+                str(path), scenario, options, out.tmp, progress, progress.note, rows, state
+            )
+        except (KeyboardInterrupt, UavformError) as e:
+            if isinstance(e, InvalidValueError) or not rows:
+                raise
+            status = (
+                "terminated" if isinstance(e, Terminated)
+                else "interrupted" if isinstance(e, KeyboardInterrupt) else f"failed: {e}"
+            )  # fmt: skip
+            partial = fly_result(
+                scenario, rows, out.tmp, state, options, fleet_name(scenario), status
+            )
+            write_all(partial, out, plots=not args.no_plots)
+            progress.note(f"{status}: the {len(rows)} rows logged are in {out.path}")
+            raise
+        summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+    progress.note(f"{result.steps} ticks in {time.perf_counter() - t0:.1f} s wall")
+    print(json.dumps({"out": str(out.path), **summary}, indent=2))
+    return EXIT_OK
+
+
 def _cmd_sitl(args: argparse.Namespace) -> int:
     return args.sitl_run(args)
 
@@ -193,6 +325,24 @@ def _cmd_report(args: argparse.Namespace) -> int:
         rc = int(mod.main(["--out", str(out.tmp)]) or 0)
         out.commit()
     return rc
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``agent`` and ``fly``."""
+    p.add_argument("--out", help="output directory")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--speedup", default=None, help="real-time factor (default 1)")
+    p.add_argument("--clock", default="realtime", choices=("realtime", "stepped"),
+                   help="realtime: ticks paced from the fleet's epoch; stepped: the monitor "
+                   "releases each tick (spawned SITLs only)")  # fmt: skip
+    plant = p.add_mutually_exclusive_group()
+    plant.add_argument("--realistic", dest="ideal", action="store_false",
+                       help="ArduPlane-like SITL plant (default)")  # fmt: skip
+    plant.add_argument("--ideal", dest="ideal", action="store_true",
+                       help="the holding model (4.3) exactly")  # fmt: skip
+    p.set_defaults(ideal=False)
+    p.add_argument("--home", default=None, help="LAT,LON,ALT of the local frame's origin")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -252,6 +402,29 @@ def build_parser() -> argparse.ArgumentParser:
         t = sub.add_parser("sitl", help="run simulated vehicles as MAVLink vehicles")
         sitl_cli.add_arguments(t)
         t.set_defaults(func=_cmd_sitl, sitl_run=sitl_cli.run)
+
+    a = sub.add_parser("agent", help="one vehicle of a distributed fleet (MAVLink + Zenoh)")
+    a.add_argument("config", help="scenario TOML file or bundled name")
+    a.add_argument("--vehicle", required=True, help="the vehicle id this agent flies")
+    a.add_argument("--fleet", help="fleet name on Zenoh (default: from the scenario's name)")
+    a.add_argument("--mavlink", metavar="URL", help="the autopilot (default: spawn a SITL)")
+    a.add_argument("--epoch", help="the fleet's epoch, UTC seconds (default: wait for the "
+                   "fleet clock on Zenoh)")  # fmt: skip
+    a.add_argument("--safe-mode", default="loiter", choices=("loiter", "rtl", "none"),
+                   help="mode an external vehicle is left in when the run ends early")  # fmt: skip
+    a.add_argument(
+        "--control-stdin", action="store_true",
+        help="end the run cleanly when stdin closes (a parent process went away)",
+    )  # fmt: skip
+    _add_run_arguments(a)
+    _add_zenoh_arguments(a, "tcp/127.0.0.1:0")
+    a.set_defaults(func=_cmd_agent, no_plots=True)
+
+    f = sub.add_parser("fly", help="a fleet of agent processes over Zenoh on this machine")
+    f.add_argument("config", help="scenario TOML file or bundled name")
+    _add_run_arguments(f)
+    f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.set_defaults(func=_cmd_fly)
 
     r = sub.add_parser("report", help="reproduce thesis tables")
     r.add_argument("which", choices=("thesis-tables",))

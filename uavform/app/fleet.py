@@ -17,7 +17,7 @@ I/O beyond what the vehicles and the clock do.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -89,22 +89,29 @@ def run_fleet(
     sink: Callable[[Row], None],
     progress: Callable[[float], None] | None = None,
     record: FleetRun | None = None,
+    own: Collection[str] | None = None,
+    board: PlanBoard | None = None,
 ) -> FleetRun:
     """Fly ``scenario`` with ``vehicles`` (one per vehicle id) on ``clock``; rows to
     ``sink`` in the order of :data:`~uavform.app.agent.LOG_COLUMNS`; returns ``record``
-    (a new :class:`FleetRun` if None), kept up to date tick by tick."""
+    (a new :class:`FleetRun` if None), kept up to date tick by tick.
+
+    ``own``: the vehicles this loop commands and logs (default all; one agent process of
+    a distributed fleet owns one — the others are only observed through the clock, their
+    plans arrive on ``board``)."""
     dt = scenario.dt_s
     n_steps = round(scenario.duration_s / dt)
     follower_specs = {f.follower: f for f in scenario.followers}
     scripted = {v.id: v.schedule for v in scenario.vehicles if v.id not in follower_specs}
     limits = {v.id: v.limits for v in scenario.vehicles}
-    board = PlanBoard(scripted)
+    if board is None:
+        board = PlanBoard(scripted)
     fleet = record if record is not None else FleetRun()
     fleet.ticks = n_steps + 1
     agents = fleet.agents
     commands = {vid: initial_command(scenario, vid) for vid in scripted}
     next_segment = dict.fromkeys(scripted, 0)
-    order = scenario.graph.topological_order()
+    order = [v for v in scenario.graph.topological_order() if own is None or v in own]
     report_every = max(1, n_steps // 200)
     k = 0
     while k <= n_steps:
@@ -113,6 +120,8 @@ def run_fleet(
         if not fleet.initial_states:  # the first tick: agents start from the vehicles' states
             initial = {vid: clock.observe(vid, False) for vid in order}
             for vid, f in follower_specs.items():
+                if vid not in initial:
+                    continue
                 agents[vid] = FollowerAgent(f, dt, limits[vid], initial[vid])
             fleet.initial_states.update(initial)
         for vid in order:

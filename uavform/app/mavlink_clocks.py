@@ -223,6 +223,7 @@ class SteppedSitlClock(_PacedClock):
             if msg.get_type() == "NAMED_VALUE_INT" and msg.name == LOCKSTEP_NAME:
                 with self._lock:
                     self._barrier[vid] = (int(msg.value), msg.time_boot_ms / 1000.0)
+                self.vehicles[vid].adapter.link.note_alive()
 
         return on_message
 
@@ -230,6 +231,20 @@ class SteppedSitlClock(_PacedClock):
         with self._lock:
             got = self._barrier.get(vid)
         return got is not None and got[0] >= seq
+
+    def hold(self) -> None:
+        """Put every SITL on the stepped clock now (a zero step): their vehicles wait for
+        the first tick where they are instead of flying on.  Repeated while the loop waits
+        to start, it keeps the links alive (each barrier counts as heard from)."""
+        self._seq += 1
+        seq = self._seq
+        for lv in self.vehicles.values():
+            assert lv.process is not None
+            lv.process.step(0.0, seq)
+        for vid, lv in self.vehicles.items():
+            if not lv.adapter.link.wait_until(lambda v=vid: self._reached(v, seq), STEP_TIMEOUT_S):
+                lv.check_alive(vid, heartbeat=False)
+                raise LinkError(f"vehicle {vid}: its SITL did not hold within {STEP_TIMEOUT_S:g} s")
 
     def begin(self, k: int) -> int:
         self._pace(k)

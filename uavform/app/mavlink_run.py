@@ -106,7 +106,7 @@ def check_mavlink_scenario(scenario: Scenario) -> None:
 # vehicles over MAVLink
 
 
-def _adapter(
+def make_adapter(
     v: VehicleSpec,
     url: str,
     sysid: int | None,
@@ -151,7 +151,7 @@ def _adapter(
     return connect_autopilot(firmware, cfg, **extra)
 
 
-def _bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
+def bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
     """Connect to the spawned vehicles (airborne in GUIDED) in parallel: they fly from the
     moment they start, so the time to the first tick is the initial-state error."""
     errors: dict[str, BaseException] = {}
@@ -164,7 +164,7 @@ def _bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
             lv.adapter.link.start()
             lv.adapter.link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 0.0, wait=False)
             lv.adapter.bring_up(
-                _first_command(lv.spec), timeout_s=max(1.0, deadline - time.monotonic())
+                first_command(lv.spec), timeout_s=max(1.0, deadline - time.monotonic())
             )
         except BaseException as e:  # reported below, naming the vehicle
             errors[lv.spec.id] = e
@@ -181,7 +181,7 @@ def _bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
             raise LinkError(f"vehicle {lv.spec.id}: {why or e}") from e
 
 
-def _first_command(v: VehicleSpec) -> HoldCommand:
+def first_command(v: VehicleSpec) -> HoldCommand:
     lim = v.limits
     seg = segment_at(v.schedule, 0.0)
     i = v.initial
@@ -280,7 +280,7 @@ def run_mavlink(
                     v.id, sitl_argv(v, port, sysid, options.home, speedup, not options.realistic)
                 )
                 sitls.append(proc)
-                ad = _adapter(
+                ad = make_adapter(
                     v, f"udpout:127.0.0.1:{port}", sysid, home, speedup, options.realistic,
                     "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover",
                 )  # fmt: skip
@@ -294,7 +294,7 @@ def run_mavlink(
                     continue
                 m = v.mavlink
                 say(f"{v.id}: bringing up {m.firmware} at {m.url}")
-                ad = _adapter(
+                ad = make_adapter(
                     v, m.url, m.sysid, home, speedup, options.realistic, m.firmware,
                     m.signing_key_file,
                 )  # fmt: skip
@@ -304,7 +304,7 @@ def run_mavlink(
                 t_up = time.monotonic()
                 try:
                     ad.bring_up(
-                        _first_command(v),
+                        first_command(v),
                         takeoff_alt_m=m.takeoff_alt_m,
                         timeout_s=options.bring_up_timeout_s,
                     )
@@ -317,7 +317,7 @@ def run_mavlink(
             deadline = time.monotonic() + options.startup_timeout_s
             for p in sitls:
                 p.read_line("uavform sitl:", deadline)
-            _bring_up_spawned([vehicles[p.vid] for p in sitls], deadline)
+            bring_up_spawned([vehicles[p.vid] for p in sitls], deadline)
             say(
                 f"{len(sitls)} SITL vehicle(s) spawned "
                 f"({'realistic ArduPlane-like' if options.realistic else 'ideal'} plant), "

@@ -1,0 +1,412 @@
+"""``uavform agent CONFIG --vehicle ID``: one vehicle of a distributed fleet.
+
+One process, one vehicle — what runs on each aircraft's companion computer.  The agent
+
+* reaches its autopilot over MAVLink: a spawned ``uavform sitl`` child (the default), or the
+  external autopilot of the vehicle's ``mavlink`` table / ``--mavlink URL``;
+* joins the fleet's Zenoh network (:mod:`bridges.zenoh`), declares its liveliness token
+  ``uavform/<fleet>/<vehicle>/alive`` and waits for the fleet clock
+  (``uavform/<fleet>/clock``, published by ``uavform fly``'s monitor — or ``--epoch``);
+* runs the fleet loop (:func:`uavform.app.fleet.run_fleet`) for its vehicle only, on a
+  :class:`ZenohAgentClock`: each tick it publishes its vehicle's state on
+  ``uavform/<fleet>/<vehicle>/state`` (a follower is its own followers' leader: chains and
+  trees) and reads its leader's newest state, dead-reckoned to the tick; a scripted vehicle
+  flies its schedule, a follower its controller; each tick's log row goes to its own log
+  and to ``uavform/<fleet>/<vehicle>/log`` (for a monitor).
+
+Clocks: ``realtime`` — ticks paced at δT / speed-up from the fleet's epoch (every agent of
+the fleet ticks on the same time base); ``stepped`` — a monitor releases each tick once every
+vehicle has logged the previous one, and the agent steps its spawned SITL by δT (results
+independent of machine load; the distributed twin of ``simulate --via mavlink --clock
+stepped``).
+
+A run that ends early (Ctrl-C, SIGTERM, the monitor's stop, a lost leader, a dead link) leaves
+an external vehicle in its safe mode (``--safe-mode loiter|rtl``) and writes what was logged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from bridges.zenoh import FleetBus, LogMsg, Plan, StateMsg, ZenohSettings, open_session
+from bridges.zenoh.payload import SCHEMA_VERSION, check_name
+from uavform.app.agent import PlanBoard
+from uavform.app.fleet import FleetRun, run_fleet
+from uavform.app.mavlink_clocks import (
+    MAX_EXTRAPOLATION_S,
+    LinkedVehicle,
+    RealTimeClock,
+    SteppedSitlClock,
+    extrapolate,
+)
+from uavform.app.mavlink_run import (
+    CLOCKS,
+    DEFAULT_HOME,
+    MIN_REAL_PERIOD_S,
+    MavlinkRunResult,
+    bring_up_spawned,
+    check_mavlink_scenario,
+    effective_scenario,
+    first_command,
+    make_adapter,
+)
+from uavform.app.signals import sigterm_as_interrupt
+from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
+from uavform.errors import InvalidValueError, LinkError, UavformError
+from uavform.scenario import Scenario
+from uavform.types import VehicleKind, VehicleState
+
+SAFE_MODES = ("loiter", "rtl", "none")
+
+
+class FleetStopped(KeyboardInterrupt):
+    """The fleet's monitor published ``stop`` (handled like Ctrl-C: a clean early end)."""
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """How one agent runs (CLI ``uavform agent``)."""
+
+    vehicle: str
+    fleet: str
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    speedup: float = 1.0
+    realistic: bool = True
+    home: tuple[float, float, float] = DEFAULT_HOME
+    #: "realtime" or "stepped" (module docstring)
+    clock: str = "realtime"
+    #: the autopilot's MAVLink URL (overrides the vehicle's ``mavlink`` table; None: spawn)
+    mavlink_url: str | None = None
+    #: the fleet's epoch (UTC seconds) instead of waiting for the clock message
+    epoch_unix_s: float | None = None
+    #: wall seconds to wait for the fleet clock (and, stepped, for each tick)
+    start_timeout_s: float = 120.0
+    tick_timeout_s: float = 20.0
+    #: fleet seconds without a state from the leader before the leader counts as lost
+    leader_timeout_s: float = 2.0
+    safe_mode: str = "loiter"
+    startup_timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        check_name("--vehicle", self.vehicle)
+        check_name("--fleet", self.fleet)
+        if not (math.isfinite(self.speedup) and 0.0 < self.speedup <= 100.0):
+            raise InvalidValueError("--speedup", self.speedup, "a number in (0, 100]")
+        if self.clock not in CLOCKS:
+            raise InvalidValueError("--clock", self.clock, " or ".join(CLOCKS))
+        if self.clock == "stepped" and self.mavlink_url is not None:
+            raise InvalidValueError(
+                "--clock", "stepped", "realtime (an external autopilot cannot be stepped)"
+            )
+        if self.safe_mode not in SAFE_MODES:
+            raise InvalidValueError("--safe-mode", self.safe_mode, " or ".join(SAFE_MODES))
+        for name in ("start_timeout_s", "tick_timeout_s", "leader_timeout_s"):
+            x = getattr(self, name)
+            if not (math.isfinite(x) and x > 0.0):
+                raise InvalidValueError(name, x, "a number of seconds > 0")
+        if self.epoch_unix_s is not None and not math.isfinite(self.epoch_unix_s):
+            raise InvalidValueError("--epoch", self.epoch_unix_s, "UTC seconds")
+
+
+def wire_row(row: tuple[Any, ...]) -> tuple[float | int | str, ...]:
+    """A log row as plain Python scalars (numpy floats are not msgpack types)."""
+    return tuple(x if isinstance(x, str | int) else float(x) for x in row)
+
+
+class ZenohAgentClock:
+    """The fleet-loop clock of one agent: its own vehicle through ``inner`` (real time or a
+    stepped SITL), its leader through the fleet bus (module docstring)."""
+
+    def __init__(
+        self,
+        vid: str,
+        inner: RealTimeClock | SteppedSitlClock,
+        bus: FleetBus,
+        frame: Any,
+        leader: str | None,
+        board: PlanBoard,
+        dt_s: float,
+        options: AgentOptions,
+    ) -> None:
+        self.vid = vid
+        self.inner = inner
+        self.bus = bus
+        self.frame = frame
+        self.leader = leader
+        self.board = board
+        self.dt_s = dt_s
+        self.options = options
+        self.stepped = options.clock == "stepped"
+        self.leader_state: VehicleState | None = None
+        self.leader_ages: list[float] = []
+        self.seq = 0
+
+    def start(self) -> float:
+        """Wait for the fleet clock (or take ``--epoch``); returns the epoch (UTC s).  A
+        stepped SITL is held (zero steps) while waiting."""
+        o = self.options
+        epoch = o.epoch_unix_s
+        if epoch is None:
+            bus = self.bus
+            deadline = time.monotonic() + o.start_timeout_s
+            while not bus.wait(lambda: bus.clock is not None, min(1.0, o.start_timeout_s)):
+                if time.monotonic() >= deadline:
+                    break
+                if isinstance(self.inner, SteppedSitlClock):
+                    self.inner.hold()
+            if bus.clock is None:
+                raise LinkError(
+                    f"zenoh: no fleet clock on uavform/{bus.fleet}/clock within "
+                    f"{o.start_timeout_s:g} s (start the fleet with `uavform fly`, or give "
+                    "every agent the same --epoch)"
+                )
+            assert bus.clock is not None
+            if bus.clock.stop:
+                raise FleetStopped
+            if bus.clock.stepped != self.stepped:
+                raise InvalidValueError(
+                    "--clock", o.clock, "the fleet's: " + ("stepped" if bus.clock.stepped else
+                                                           "realtime")
+                )  # fmt: skip
+            epoch = bus.clock.epoch_unix_s
+        if not self.stepped:  # tick k is due at epoch + k·δT/speed-up (local monotonic)
+            self.inner.t0 = time.monotonic() + (epoch - time.time())
+        return epoch
+
+    def _wait_tick(self, k: int) -> None:
+        bus = self.bus
+
+        def released() -> bool:
+            c = bus.clock
+            return c is not None and (c.stop or c.tick >= k)
+
+        if not bus.wait(released, self.options.tick_timeout_s):
+            raise LinkError(
+                f"zenoh: the fleet clock did not release tick {k} within "
+                f"{self.options.tick_timeout_s:g} s (monitor gone?)"
+            )
+        if bus.clock is not None and bus.clock.stop:
+            raise FleetStopped
+
+    def begin(self, k: int) -> int:
+        if self.stepped:
+            self._wait_tick(k)
+        elif self.bus.clock is not None and self.bus.clock.stop:
+            raise FleetStopped
+        k = self.inner.begin(k)
+        t = k * self.dt_s
+        st = self.inner.states[self.vid]
+        self.bus.publish_state(self._state_msg(k, st))
+        if self.leader is not None:
+            self.leader_state = self._leader_at(k, t)
+        return k
+
+    def _state_msg(self, k: int, st: VehicleState) -> StateMsg:
+        lat, lon, alt_amsl = self.frame.from_local(st.north_m, st.east_m, st.alt_m)
+        plan = self.board.plans.get(self.vid)
+        self.seq += 1
+        return StateMsg(
+            SCHEMA_VERSION, self.bus.fleet, self.vid, self.seq, k, st.t_s,
+            st.north_m, st.east_m, st.alt_m, lat, lon, alt_amsl, st.heading_rad,
+            st.speed_mps, st.turn_rate_rad_s, st.climb_rate_mps, st.speed_rate_mps2,
+            st.turn_accel_rad_s2,
+            Plan(plan[0], plan[1], tuple(plan[2])) if plan else None,
+        )  # fmt: skip
+
+    def _leader_at(self, k: int, t: float) -> VehicleState:
+        bus, lid = self.bus, self.leader
+        assert lid is not None
+        if self.stepped:
+            fresh = lambda: (g := bus.latest.get(lid)) is not None and g[0].tick >= k  # noqa: E731
+            wait_s = self.options.tick_timeout_s
+        else:  # real time: at the first tick, wait for the leader's first state
+            fresh = lambda: lid in bus.latest  # noqa: E731
+            wait_s = self.options.leader_timeout_s / self.options.speedup if k == 0 else 0.0
+        if wait_s > 0.0 and not bus.wait(fresh, wait_s):
+            raise LinkError(f"leader {lid}: no state on Zenoh within {wait_s:g} s")
+        got = bus.latest.get(lid)
+        if got is None:
+            raise LinkError(f"leader {lid}: no state on Zenoh")
+        msg = got[0]
+        age = t - msg.t_s
+        self.leader_ages.append(age)
+        if age > self.options.leader_timeout_s:
+            raise LinkError(
+                f"leader {lid}: lost (newest state {age:.2f} s old, more than "
+                f"{self.options.leader_timeout_s:g} s)"
+            )
+        if msg.plan is not None:
+            p = msg.plan
+            self.board.plans[lid] = (p.start_t_s, p.dt_s, p.inputs)
+        return extrapolate(msg.vehicle_state(), min(max(age, 0.0), MAX_EXTRAPOLATION_S), t)
+
+    def observe(self, vid: str, reference: bool) -> VehicleState:
+        if vid == self.vid:
+            return self.inner.states[vid]
+        if vid == self.leader and self.leader_state is not None:
+            return self.leader_state
+        raise LinkError(f"vehicle {vid}: not observed by {self.vid}'s agent")
+
+    def end(self, k: int, last: bool) -> None:
+        self.inner.end(k, last)
+
+    def stats(self, duration_s: float) -> dict[str, Any]:
+        ages = sorted(self.leader_ages)
+        out = self.inner.stats(duration_s)
+        if ages:
+            out["leader_state_age_s"] = {
+                "median": ages[len(ages) // 2],
+                "p99": ages[min(len(ages) - 1, int(0.99 * len(ages)))],
+                "max": ages[-1],
+            }
+        return out
+
+
+def _connect_vehicle(
+    scenario: Scenario, options: AgentOptions, say: Callable[[str], None]
+) -> LinkedVehicle:
+    """The agent's vehicle: spawned SITL (airborne in GUIDED) or an external autopilot."""
+    from bridges.mavlink import GeoPoint
+
+    v = scenario.vehicle(options.vehicle)
+    home = GeoPoint(*options.home)
+    url = options.mavlink_url or (v.mavlink.url if v.mavlink else None)
+    if url is not None:
+        m = v.mavlink
+        firmware = m.firmware if m else (
+            "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover")  # fmt: skip
+        ad = make_adapter(
+            v, url, m.sysid if m else None, home, options.speedup, options.realistic,
+            firmware, m.signing_key_file if m else None,
+        )  # fmt: skip
+        lv = LinkedVehicle(v, ad)
+        ad.add_state_listener(lv.on_state)
+        say(f"{v.id}: bringing up {firmware} at {url}")
+        try:
+            ad.bring_up(first_command(v), takeoff_alt_m=m.takeoff_alt_m if m else 50.0)
+        except UavformError as e:
+            ad.close()
+            raise LinkError(f"vehicle {v.id} ({url}): bring-up failed: {e}") from e
+        return lv
+    port = free_udp_port()
+    proc = SitlProcess(v.id, sitl_argv(v, port, 1, options.home, options.speedup,
+                                       not options.realistic))  # fmt: skip
+    try:
+        firmware = "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover"
+        ad = make_adapter(v, f"udpout:127.0.0.1:{port}", 1, home, options.speedup,
+                          options.realistic, firmware)  # fmt: skip
+        lv = LinkedVehicle(v, ad, proc, 1)
+        deadline = time.monotonic() + options.startup_timeout_s
+        proc.read_line("uavform sitl: ready", deadline)
+        proc.say("start")
+        proc.read_line("uavform sitl:", deadline)
+        bring_up_spawned([lv], deadline)
+    except BaseException:
+        proc.stop()
+        raise
+    return lv
+
+
+def run_agent(
+    scenario: Scenario,
+    options: AgentOptions,
+    progress: Callable[[float], None] | None = None,
+    note: Callable[[str], None] | None = None,
+    rows: list[tuple[Any, ...]] | None = None,
+    record: FleetRun | None = None,
+) -> MavlinkRunResult:
+    """Run one agent to the end of the scenario (module docstring); its SITL child is
+    stopped, its Zenoh session closed before this returns or raises.  A caller that passes
+    ``rows`` and ``record`` keeps what was logged if the run is cut short."""
+    say = note or (lambda _text: None)
+    vid = options.vehicle
+    ids = [v.id for v in scenario.vehicles]
+    if vid not in ids:
+        raise InvalidValueError("--vehicle", vid, "one of " + ", ".join(ids))
+    check_mavlink_scenario(scenario)
+    scenario, period_note = effective_scenario(scenario)
+    if period_note:
+        say(period_note)
+    dt = scenario.dt_s
+    if dt / options.speedup < MIN_REAL_PERIOD_S:
+        raise InvalidValueError(
+            "--speedup", options.speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for {dt:g} s"
+        )
+    spec = next((f for f in scenario.followers if f.follower == vid), None)
+    leader = spec.leader if spec is not None else None
+    rows = [] if rows is None else rows
+    lv: LinkedVehicle | None = None
+    session = bus = None
+    finished = False
+    try:
+        with sigterm_as_interrupt():
+            session = open_session(options.zenoh)
+            bus = FleetBus(session, options.fleet, ids)
+            bus.subscribe_clock()
+            if leader is not None:
+                bus.subscribe_states([leader])
+            lv = _connect_vehicle(scenario, options, say)
+            linked = {vid: lv}
+            inner: RealTimeClock | SteppedSitlClock
+            if options.clock == "stepped":
+                inner = SteppedSitlClock(linked, dt, options.speedup)
+                inner.hold()
+            else:
+                inner = RealTimeClock(linked, dt, options.speedup, round(scenario.duration_s / dt))
+            scripted = {v.id: v.schedule for v in scenario.vehicles
+                        if v.id not in {f.follower for f in scenario.followers}}  # fmt: skip
+            board = PlanBoard(scripted)
+            clock = ZenohAgentClock(vid, inner, bus, lv.adapter.frame, leader, board, dt, options)
+            bus.declare_alive(vid)
+            say(f"{vid}: alive on fleet {options.fleet!r}, waiting for the fleet clock")
+            clock.start()
+            seq = iter(range(1 << 62))
+
+            def sink(row: tuple[Any, ...]) -> None:
+                rows.append(row)
+                tick = round(row[0] / dt)
+                bus.publish_log(LogMsg(SCHEMA_VERSION, options.fleet, vid, next(seq), tick,
+                                       wire_row(row)))  # fmt: skip
+
+            fleet = run_fleet(
+                scenario, {vid: lv.adapter}, clock, sink, progress, record, own={vid}, board=board
+            )
+            finished = True
+    finally:
+        if lv is not None:
+            if not finished and lv.process is None and options.safe_mode != "none":
+                with contextlib.suppress(Exception):
+                    lv.adapter.enter_safe_mode(options.safe_mode)
+                    say(f"{vid}: left in {options.safe_mode} mode")
+            with contextlib.suppress(Exception):
+                lv.adapter.close()
+            if lv.process is not None:
+                lv.process.stop()
+        if bus is not None:
+            bus.close()
+        if session is not None:
+            with contextlib.suppress(Exception):
+                session.close()
+    extra = {
+        "via": "zenoh",
+        "agent": vid,
+        "fleet": options.fleet,
+        "leader": leader,
+        "speedup": options.speedup,
+        "plant": "realistic" if options.realistic else "ideal",
+        "control_period_note": period_note,
+        "loop": clock.stats(scenario.duration_s),
+        "zenoh": bus.stats() if bus is not None else {},
+        "links": {vid: lv.link_stats(scenario.duration_s)},
+    }
+    return MavlinkRunResult(
+        scenario, rows, {v: a.summary() for v, a in fleet.agents.items()}, fleet.steps, extra=extra
+    )
+
+
+__all__ = ["SAFE_MODES", "AgentOptions", "FleetStopped", "ZenohAgentClock", "run_agent", "wire_row"]
