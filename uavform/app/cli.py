@@ -189,6 +189,16 @@ def _speedup(text: str | None) -> float:
         raise InvalidValueError("--speedup", text, "a number in (0, 100]") from None
 
 
+def _seconds(option: str, text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not (x > 0.0 and x < float("inf")):
+        raise InvalidValueError(option, text, "a number of seconds > 0")
+    return x
+
+
 def _zenoh_settings(args: argparse.Namespace) -> Any:
     from bridges.zenoh import ZenohSettings
 
@@ -244,6 +254,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         mavlink_url=args.mavlink,
         epoch_unix_s=epoch,
         safe_mode=args.safe_mode,
+        start_timeout_s=_seconds("--start-timeout", args.start_timeout),
     )
     if options.vehicle not in {v.id for v in scenario.vehicles}:
         raise InvalidValueError(
@@ -279,9 +290,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         home=args.home,
         overrides=tuple(args.set or ()),
     )
-    from uavform.app.zenoh_agent import AgentOptions
+    from uavform.app.zenoh_agent import check_agent_run
 
-    AgentOptions(vehicle="x", fleet=fleet_name(scenario), speedup=options.speedup)  # checks
+    check_agent_run(scenario, options.speedup)  # what every agent would refuse, refused here
     out = OutputDir(args.out if args.out is not None else Path("runs") / f"{scenario.name}-fly")
     progress = Progress(f"fly {scenario.name}", enabled=not args.quiet)
     rows: list = []
@@ -410,6 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--mavlink", metavar="URL", help="the autopilot (default: spawn a SITL)")
     a.add_argument("--epoch", help="the fleet's epoch, UTC seconds (default: wait for the "
                    "fleet clock on Zenoh)")  # fmt: skip
+    a.add_argument("--start-timeout", default="120",
+                   help="seconds to wait for the fleet clock (default 120)")  # fmt: skip
     a.add_argument("--safe-mode", default="loiter", choices=("loiter", "rtl", "none"),
                    help="mode an external vehicle is left in when the run ends early")  # fmt: skip
     a.add_argument(

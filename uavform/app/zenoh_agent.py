@@ -113,6 +113,21 @@ class AgentOptions:
             raise InvalidValueError("--epoch", self.epoch_unix_s, "UTC seconds")
 
 
+def check_agent_run(scenario: Scenario, speedup: float) -> tuple[Scenario, str | None]:
+    """The scenario as an agent runs it (control period raised for MAVLink, with the note),
+    or InvalidValueError for what an agent cannot run."""
+    check_mavlink_scenario(scenario)
+    scenario, period_note = effective_scenario(scenario)
+    dt = scenario.dt_s
+    if not (math.isfinite(speedup) and 0.0 < speedup <= 100.0):
+        raise InvalidValueError("--speedup", speedup, "a number in (0, 100]")
+    if dt / speedup < MIN_REAL_PERIOD_S:
+        raise InvalidValueError(
+            "--speedup", speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for a {dt:g} s period"
+        )
+    return scenario, period_note
+
+
 def wire_row(row: tuple[Any, ...]) -> tuple[float | int | str, ...]:
     """A log row as plain Python scalars (numpy floats are not msgpack types)."""
     return tuple(x if isinstance(x, str | int) else float(x) for x in row)
@@ -328,15 +343,10 @@ def run_agent(
     ids = [v.id for v in scenario.vehicles]
     if vid not in ids:
         raise InvalidValueError("--vehicle", vid, "one of " + ", ".join(ids))
-    check_mavlink_scenario(scenario)
-    scenario, period_note = effective_scenario(scenario)
+    scenario, period_note = check_agent_run(scenario, options.speedup)
     if period_note:
         say(period_note)
     dt = scenario.dt_s
-    if dt / options.speedup < MIN_REAL_PERIOD_S:
-        raise InvalidValueError(
-            "--speedup", options.speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for {dt:g} s"
-        )
     spec = next((f for f in scenario.followers if f.follower == vid), None)
     leader = spec.leader if spec is not None else None
     rows = [] if rows is None else rows
@@ -409,4 +419,12 @@ def run_agent(
     )
 
 
-__all__ = ["SAFE_MODES", "AgentOptions", "FleetStopped", "ZenohAgentClock", "run_agent", "wire_row"]
+__all__ = [
+    "SAFE_MODES",
+    "AgentOptions",
+    "FleetStopped",
+    "ZenohAgentClock",
+    "check_agent_run",
+    "run_agent",
+    "wire_row",
+]

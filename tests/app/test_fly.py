@@ -1,0 +1,173 @@
+"""``uavform fly`` and ``uavform agent``: a distributed fleet — one agent process per
+vehicle, each with its own SITL child over MAVLink, leader state on real Zenoh sessions —
+compared with the in-process runs; clean ends on Ctrl-C and on a dead agent."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from uavform.app import config
+from uavform.app.cli import main
+from uavform.app.runner import run
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.mavlink, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def descendants(root: int) -> list[int]:
+    """Every process below ``root`` (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [root]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def gone(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] == "Z"
+
+
+def fly(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "uavform.app.cli", "fly", *args],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def read_until(stream, text: str) -> list[str]:
+    """Lines of ``stream`` up to the first containing ``text`` (AssertionError at EOF)."""
+    lines = []
+    for line in stream:
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f"{text!r} never came; got:\n{''.join(lines)}")
+
+
+def test_c2_pair_on_a_stepped_fleet_converges_like_lockstep(tmp_path):
+    out = tmp_path / "fly"
+    rc = main(["fly", "thesis/ch4_c2_turns", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete" and s["via"] == "zenoh"
+    assert s["steps"] == 4000  # 200 s at the MAVLink period 0.05 s
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 4001
+    assert [r["vehicle"] for r in rows[:4]] == ["leader", "wing", "leader", "wing"]
+    # the reference: the same scenario in lockstep, on the holding model
+    ref = run(config.load(config.resolve("thesis/ch4_c2_turns"))).followers["wing"]
+    w = s["followers"]["wing"]
+    assert abs(w["final_range_error_m"]) < 0.05 and abs(ref.final_range_error_m) < 0.05
+    assert abs(w["final_bearing_error_rad"]) < 1e-3
+    assert abs(w["min_range_m"] - ref.min_range_m) < 1.0
+    assert w["control_energy"] == pytest.approx(ref.control_energy, rel=0.05)
+    for vid, a in s["agents"].items():
+        assert a["exit_code"] == 0 and a["status"] == "complete", vid
+        assert a["loop"]["missed_ticks"] == 0 and a["loop"]["ticks"] == 4001
+        assert a["zenoh"]["rejected"] == {}
+    wing = s["agents"]["wing"]
+    assert wing["zenoh"]["received"]["state"] == 4001  # one leader state per tick
+    assert wing["loop"]["leader_state_age_s"]["max"] == 0.0  # stepped: the tick's own
+    assert s["monitor_zenoh"]["received"]["log"] == 2 * 4001
+    for vid in ("leader", "wing"):  # each agent's own outputs
+        own = json.loads((out / "agents" / vid / "summary.json").read_text())
+        assert own["agent"] == vid and own["status"] == "complete"
+
+
+def _kill_tree_check(proc: subprocess.Popen, before: list[int]) -> None:
+    assert before, "no agent processes were seen"
+    for pid in before:
+        assert gone(pid), f"pid {pid} outlived uavform fly"
+
+
+def test_ctrl_c_ends_the_fleet_cleanly_with_what_was_logged(tmp_path):
+    out = tmp_path / "fly"
+    p = fly("thesis/ch4_c2_turns", "--clock", "stepped", "--speedup", "5", "--ideal",
+            "--out", str(out), "--no-plots")  # fmt: skip
+    try:
+        read_until(p.stderr, "25%")
+        tree = descendants(p.pid)
+        assert len(tree) >= 4  # 2 agents + 2 SITLs
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    _kill_tree_check(p, tree)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted"
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 2 * 1000  # at least 25 % of 4001 ticks of both vehicles
+    assert {r["vehicle"] for r in rows} == {"leader", "wing"}
+
+
+def test_a_killed_agent_ends_the_fleet_naming_the_vehicle(tmp_path):
+    out = tmp_path / "fly"
+    p = fly("thesis/ch4_c2_turns", "--clock", "stepped", "--speedup", "5", "--ideal",
+            "--out", str(out), "--no-plots")  # fmt: skip
+    try:
+        read_until(p.stderr, "25%")
+        tree = descendants(p.pid)
+        leader_agent = next(
+            pid for pid in tree
+            if b"--vehicle=leader" in Path(f"/proc/{pid}/cmdline").read_bytes()
+            and b"sim.sitl" not in Path(f"/proc/{pid}/cmdline").read_bytes()
+        )  # fmt: skip
+        os.kill(leader_agent, signal.SIGKILL)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1
+    assert "vehicle leader: agent process exited with code -9" in err
+    _kill_tree_check(p, tree)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"].startswith("failed: vehicle leader")
+    assert s["agents"]["wing"]["status"] in ("terminated", "interrupted")
+
+
+def test_agent_bad_input_exit_2_naming_the_option(capsys):
+    assert main(["agent", "thesis/ch4_c2_turns", "--vehicle", "nobody"]) == 2
+    assert "--vehicle" in capsys.readouterr().err
+    assert main(["agent", "thesis/ch4_c2_turns", "--vehicle", "wing", "--zenoh-connect",
+                 "localhost"]) == 2  # fmt: skip
+    assert "zenoh.connect.0" in capsys.readouterr().err
+    assert main(["fly", "thesis/ch4_c2_turns", "--speedup", "0"]) == 2
+    assert "--speedup" in capsys.readouterr().err
+
+
+def test_agent_without_a_fleet_clock_gives_up_cleanly(tmp_path, capsys):
+    t0 = time.monotonic()
+    rc = main(["agent", "thesis/ch4_c2_turns", "--vehicle", "leader", "--ideal",
+               "--start-timeout", "2", "--out", str(tmp_path / "a"), "--quiet"])  # fmt: skip
+    assert rc == 1
+    assert "no fleet clock" in capsys.readouterr().err
+    assert time.monotonic() - t0 < 60
+    assert not (tmp_path / "a").exists()  # nothing was logged: no output directory
