@@ -171,3 +171,45 @@ def test_agent_without_a_fleet_clock_gives_up_cleanly(tmp_path, capsys):
     assert "no fleet clock" in capsys.readouterr().err
     assert time.monotonic() - t0 < 60
     assert not (tmp_path / "a").exists()  # nothing was logged: no output directory
+
+
+def test_fleet_as_clients_of_uavform_router(tmp_path):
+    from bridges.zenoh import free_tcp_port
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = subprocess.Popen(
+        [sys.executable, "-m", "uavform.app.cli", "router", "--zenoh-listen", ep],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        read_until(router.stdout, "uavform router: listening on " + ep)
+        out = tmp_path / "fly"
+        rc = main(["fly", "thesis/ch4_c3_turns", "--clock", "stepped", "--speedup", "10",
+                   "--ideal", "--zenoh-router", ep, "--set", "scenario.duration_s=20",
+                   "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+        assert rc == 0
+        s = json.loads((out / "summary.json").read_text())
+        assert s["status"] == "complete" and s["steps"] == 400
+        assert s["agents"]["wing"]["zenoh"]["received"]["state"] == 401
+        router.send_signal(signal.SIGTERM)
+        router.wait(timeout=20)
+        assert router.returncode == 143
+    finally:
+        if router.poll() is None:
+            router.kill()
+
+
+def test_five_uav_chain_holds_its_shape(tmp_path):
+    """Each follower is its own follower's leader: four Zenoh hops from leader to w4."""
+    out = tmp_path / "fly"
+    rc = main(["fly", "fleet/uav_chain5", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete"
+    assert set(s["followers"]) == {"w1", "w2", "w3", "w4"}
+    for vid, f in s["followers"].items():
+        assert abs(f["final_range_error_m"]) < 2.0, vid  # of 60 m spacing
+        assert abs(f["final_bearing_error_rad"]) < 0.02, vid
+        assert f["min_range_m"] > 40.0, vid
+        assert s["agents"][vid]["zenoh"]["received"]["state"] == 4001, vid

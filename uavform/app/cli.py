@@ -207,14 +207,19 @@ def _zenoh_settings(args: argparse.Namespace) -> Any:
         kw["connect"] = tuple(args.zenoh_connect)
     if args.zenoh_listen:
         kw["listen"] = tuple(args.zenoh_listen)
+    elif args.zenoh_mode == "client":
+        kw["listen"] = ()  # a client only connects
     if args.zenoh_config:
         kw["config_file"] = args.zenoh_config
     return ZenohSettings(**kw)
 
 
-def _add_zenoh_arguments(p: argparse.ArgumentParser, listen_default: str) -> None:
+def _add_zenoh_arguments(
+    p: argparse.ArgumentParser, listen_default: str, mode: bool = True
+) -> None:
     z = p.add_argument_group("Zenoh (docs/zenoh.md)")
-    z.add_argument("--zenoh-mode", default="peer", choices=("peer", "client", "router"))
+    if mode:
+        z.add_argument("--zenoh-mode", default="peer", choices=("peer", "client", "router"))
     z.add_argument(
         "--zenoh-connect", action="append", metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)",
@@ -289,6 +294,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         realistic=not args.ideal,
         home=args.home,
         overrides=tuple(args.set or ()),
+        router=args.zenoh_router,
     )
     from uavform.app.zenoh_agent import check_agent_run
 
@@ -320,6 +326,27 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
     progress.note(f"{result.steps} ticks in {time.perf_counter() - t0:.1f} s wall")
     print(json.dumps({"out": str(out.path), **summary}, indent=2))
+    return EXIT_OK
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    """``router``: a Zenoh router session until Ctrl-C / SIGTERM (fleets across machines:
+    agents and monitors connect to it as clients)."""
+    import threading
+
+    from bridges.zenoh import ZenohSettings, open_session
+
+    listen = tuple(args.zenoh_listen or ("tcp/0.0.0.0:7447",))
+    settings = ZenohSettings(
+        mode="router", listen=listen, connect=tuple(args.zenoh_connect or ()),
+        config_file=args.zenoh_config,
+    )  # fmt: skip
+    session = open_session(settings)
+    try:
+        print(f"uavform router: listening on {', '.join(listen)}", flush=True)
+        threading.Event().wait()  # until Ctrl-C or SIGTERM (KeyboardInterrupt)
+    finally:
+        session.close()
     return EXIT_OK
 
 
@@ -437,7 +464,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("config", help="scenario TOML file or bundled name")
     _add_run_arguments(f)
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.add_argument(
+        "--zenoh-router", metavar="ENDPOINT",
+        help="monitor and agents are clients of this router (`uavform router`) instead of "
+        "peers on a loopback endpoint",
+    )  # fmt: skip
     f.set_defaults(func=_cmd_fly)
+
+    z = sub.add_parser("router", help="a Zenoh router for fleets across machines")
+    _add_zenoh_arguments(z, "tcp/0.0.0.0:7447", mode=False)
+    z.set_defaults(func=_cmd_router)
 
     r = sub.add_parser("report", help="reproduce thesis tables")
     r.add_argument("which", choices=("thesis-tables",))

@@ -54,6 +54,8 @@ class FlyOptions:
     tick_timeout_s: float = 30.0
     fleet: str | None = None
     overrides: tuple[str, ...] = ()
+    #: a Zenoh router endpoint: monitor and agents are its clients (default: peers)
+    router: str | None = None
     extra_agent_args: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -61,6 +63,8 @@ class FlyOptions:
             raise InvalidValueError("--clock", self.clock, " or ".join(CLOCKS))
         if self.fleet is not None:
             check_name("--fleet", self.fleet)
+        if self.router is not None:
+            ZenohSettings(mode="client", connect=(self.router,))  # checks the endpoint
 
 
 def fleet_name(scenario: Scenario) -> str:
@@ -171,6 +175,8 @@ def agent_argv(
         f"--clock={options.clock}", f"--out={out_dir}", "--control-stdin", "--quiet",
         "--ideal" if not options.realistic else "--realistic",
     ]  # fmt: skip
+    if options.router is not None:
+        argv.append("--zenoh-mode=client")
     if options.home is not None:
         argv.append(f"--home={options.home}")
     for s in options.overrides:
@@ -200,8 +206,12 @@ def run_fly(
     n_steps = round(scenario.duration_s / dt)
     fleet = options.fleet or fleet_name(scenario)
     ids = [v.id for v in scenario.vehicles]
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    settings = ZenohSettings(listen=(endpoint,))
+    if options.router is not None:
+        endpoint = options.router
+        settings = ZenohSettings(mode="client", connect=(endpoint,), listen=())
+    else:
+        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        settings = ZenohSettings(listen=(endpoint,))
     monitor = Monitor(scenario, dt, rows)
     state.update(monitor=monitor, ticks=n_steps + 1)
     agents: dict[str, AgentProcess] = {}
