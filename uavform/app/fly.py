@@ -348,6 +348,7 @@ def fly_result(
                 "status": s.get("status"),
                 "loop": s.get("loop"),
                 "zenoh": s.get("zenoh"),
+                "cpu_s": s.get("cpu_s"),
                 "exit_code": state.get("exit_codes", {}).get(v.id),
             }
     monitor = state.get("monitor")

@@ -411,6 +411,8 @@ def run_agent(
         "plant": "realistic" if options.realistic else "ideal",
         "control_period_note": period_note,
         "loop": clock.stats(scenario.duration_s),
+        #: this process's CPU seconds (its SITL child not included)
+        "cpu_s": round(time.process_time(), 3),
         "zenoh": bus.stats() if bus is not None else {},
         "links": {vid: lv.link_stats(scenario.duration_s)},
     }
