@@ -33,10 +33,13 @@ def test_table_61_baselines_reproduced_and_fsc_mpc_close():
     assert rows["FSC-MPC"].reproduced < rows["Kanayama"].reproduced / 5
 
 
-def test_table_62_aicardi_cases_2_and_3_reproduced():
+def test_table_62_aicardi_all_three_starts_reproduced():
     pairs = tt.scenario_652()
     rows = tt.table_6_2(pairs)
     aic = [r for r in rows if r.controller == "Aicardi"]
+    # start 1 lies on φ's branch cut: reproduced with α = φ − θ, θ continuous, φ unwrapped
+    # (AlphaAngle.THESIS; the wrapped α gives 265.50 — docs/thesis_tables.md)
+    assert aic[0].reproduced == pytest.approx(1772.7122, abs=1e-3)
     assert aic[1].reproduced == pytest.approx(586.2641, abs=1e-3)
     assert aic[2].reproduced == pytest.approx(69.7075, abs=1e-3)
     fsc = [r for r in rows if r.controller == "FSC-MPC"]

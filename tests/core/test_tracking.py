@@ -20,6 +20,7 @@ from uavform.controllers.base import OutputKind, VelocityInput
 from uavform.controllers.tracking import (
     AicardiController,
     AicardiSettings,
+    AlphaAngle,
     InputBounds,
     KanayamaController,
     KanayamaSettings,
@@ -252,6 +253,34 @@ def _rest(t):
 def test_aicardi_stabilizes(start):
     _, errs = _run(AicardiController(), _rest, start, 0.05, 200)
     assert np.linalg.norm(errs[-1]) < 1e-6
+
+
+def test_aicardi_thesis_alpha_is_the_wrapped_law_off_the_branch_cut():
+    """Away from φ's cut and for |α| < π the two conventions are the same law; on the cut
+    (start [1, 0, π/2]) THESIS starts from α = φ − θ = −π − π/2, the wrapped one from π/2."""
+    thesis = AicardiController(AicardiSettings(alpha=AlphaAngle.THESIS))
+    wrapped = AicardiController()
+    off = LeaderFrameOffset(0.0, 0.0)
+    own = VehicleState(0.0, -0.5, 0.867, 0.0, math.pi / 2, 0.0, 0.0)
+    a = thesis.step(0.0, own, _rest(0.0), off, thesis.reset())
+    b = wrapped.step(0.0, own, _rest(0.0), off, None)
+    assert a.output.as_tuple() == pytest.approx(b.output.as_tuple(), abs=1e-12)
+    assert a.memory == pytest.approx(math.pi / 2)  # the continuous heading is carried
+    on_cut = VehicleState(0.0, 1.0, 0.0, 0.0, math.pi / 2, 0.0, 0.0)
+    a = thesis.step(0.0, on_cut, _rest(0.0), off, None)
+    b = wrapped.step(0.0, on_cut, _rest(0.0), off, None)
+    assert a.info["alpha_rad"] == pytest.approx(-3 * math.pi / 2)  # atan2(-0.0, -1) = -π
+    assert b.info["alpha_rad"] == pytest.approx(math.pi / 2)
+    # the continuous heading: crossing ±π does not jump α by 2π
+    m = math.pi - 0.01
+    own2 = VehicleState(0.0, -0.5, 0.867, 0.0, -math.pi + 0.01, 0.0, 0.0)
+    a = thesis.step(0.0, own2, _rest(0.0), off, m)
+    assert a.memory == pytest.approx(math.pi + 0.01)
+
+
+def test_aicardi_alpha_setting_validated():
+    with pytest.raises(InvalidValueError, match="alpha"):
+        AicardiSettings(alpha="thesis")  # type: ignore[arg-type]
 
 
 def test_aicardi_at_goal_gives_zero_and_no_nan():

@@ -28,6 +28,8 @@ from uavform.controllers.base import Event
 from uavform.controllers.fsc_mpc import FscMpcController, FscMpcSettings, MpcState
 from uavform.controllers.tracking import (
     AicardiController,
+    AicardiSettings,
+    AlphaAngle,
     KanayamaController,
     SamsonController,
     tracking_error,
@@ -268,7 +270,9 @@ def scenario_652() -> list[tuple[Run, Run]]:
     ref = reference_at_rest()
     out = []
     for start in STARTS_652:
-        a = closed_loop("Aicardi", AicardiController(), 0.05, ref, start, 4.0, UNBOUNDED, UNBOUNDED)
+        # α as the thesis forms it (continuous θ, φ not wrapped): AlphaAngle.THESIS
+        a = closed_loop("Aicardi", AicardiController(AicardiSettings(alpha=AlphaAngle.THESIS)),
+                        0.05, ref, start, 4.0, UNBOUNDED, UNBOUNDED)  # fmt: skip
         out.append((a, _fsc(ref, start, 10.0)))
     return out
 

@@ -26,8 +26,10 @@ clipped to them.  Baselines keep no memory.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from enum import Enum
 from typing import ClassVar
 
 import numpy as np
@@ -253,18 +255,35 @@ class SamsonController(_ErrorTracker):
         return vr * math.cos(te) + g.k_1 * xe, wr + g.k_2 * vr * _sinc(te) * ye + g.k_3 * te
 
 
+class AlphaAngle(Enum):
+    """How α = φ − θ of (6.8) is formed.
+
+    ``WRAPPED`` (the default): α wrapped to (−π, π] — the law then turns the short way.
+    ``THESIS``: α = φ − θ with θ the robot's *continuous* (unwrapped) heading and
+    φ = atan2(−y, −x) as computed, not wrapped — what reproduces Table 6.2's start
+    [1, 0, π/2] (on the branch cut: φ(0) = atan2(−0.0, −1) = −π, α(0) = −3π/2, Fig. 6.8).
+    """
+
+    WRAPPED = "wrapped"
+    THESIS = "thesis"
+
+
 @dataclass(frozen=True, slots=True)
 class AicardiSettings:
-    """Gains of (6.23) (thesis §6.5.2: K_1 = 3, K_2 = 6, K_3 = 1) and output bounds."""
+    """Gains of (6.23) (thesis §6.5.2: K_1 = 3, K_2 = 6, K_3 = 1), output bounds and the
+    angle convention (:class:`AlphaAngle`)."""
 
     k_1: float = 3.0
     k_2: float = 6.0
     k_3: float = 1.0
     bounds: InputBounds = InputBounds()
+    alpha: AlphaAngle = AlphaAngle.WRAPPED
 
     def __post_init__(self) -> None:
         for name in ("k_1", "k_2", "k_3"):
             _positive(name, getattr(self, name))
+        if not isinstance(self.alpha, AlphaAngle):
+            raise InvalidValueError("alpha", self.alpha, " or ".join(a.value for a in AlphaAngle))
 
 
 class AicardiController(SettingsController):
@@ -289,12 +308,20 @@ class AicardiController(SettingsController):
         own: VehicleState,
         leader: VehicleState,
         setpoint: LeaderFrameOffset,
-        memory: None = None,
+        memory: float | None = None,
     ) -> ControllerStep:
+        """``memory``: with :attr:`AlphaAngle.THESIS`, the continuous relative heading of
+        the previous step (None at the start)."""
         g = self.settings
         ref, _, _ = virtual_reference(leader, setpoint)
         rel = relative_pose(ref, (own.north_m, own.east_m, own.heading_rad))
         dist, phi, al = polar_coordinates(rel)
+        new_memory = None
+        if g.alpha is AlphaAngle.THESIS:
+            theta = rel[2] if memory is None else memory + wrap_pi(rel[2] - memory)
+            al = phi - theta
+            new_memory = theta
         v = g.k_1 * dist * math.cos(al)
         w = g.k_2 * al + g.k_1 * math.cos(al) * _sinc(al) * (al + g.k_3 * phi)
-        return _output(v, w, g.bounds, {"l_m": dist, "phi_rad": phi, "alpha_rad": al})
+        out = _output(v, w, g.bounds, {"l_m": dist, "phi_rad": phi, "alpha_rad": al})
+        return dataclasses.replace(out, memory=new_memory) if new_memory is not None else out
