@@ -241,7 +241,10 @@ class FormationSetpoint:
             raise InvalidValueError("range_m", self.range_m, "> 0 (l^d of (4.5))")
         if not (math.pi / 2 - 1e-12 <= self.bearing_rad <= 1.5 * math.pi + 1e-12):
             raise InvalidValueError(
-                "bearing_rad", self.bearing_rad, "within [π/2, 3π/2] = [1.5708, 4.7124] (4.5)"
+                "bearing_rad",
+                self.bearing_rad,
+                "within [π/2, 3π/2] = [1.5708, 4.7124]: the follower abeam of or behind "
+                "its leader (4.5); for other offsets use {forward_m, right_m}",
             )
 
     def to_offset(self) -> LeaderFrameOffset:

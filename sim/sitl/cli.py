@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from sim.sitl.config import Firmware, GeoPoint, PlantParams, SitlConfig
 from sim.sitl.firmware import (
@@ -120,6 +122,18 @@ def _physical(name: str, text: str, allowed: str, cls: type, values: list[float]
         raise InvalidValueError(name, text, f"{allowed} ({exc.field}: {exc.allowed})") from None
 
 
+def _check_tlog(path: str) -> None:
+    """``--tlog`` names a file to write: not a directory, in an existing directory."""
+    p = Path(path)
+    if not path or p.is_dir():
+        raise InvalidValueError("--tlog", path, "a file path (not a directory)")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise InvalidValueError("--tlog", path, f"a file in an existing directory ({parent})")
+    if not os.access(parent, os.W_OK):
+        raise InvalidValueError("--tlog", path, f"a file in a writable directory ({parent})")
+
+
 def _parse_physical(args: argparse.Namespace):
     """(initial, limits, params, plant) from --initial, --limits, --time-constants,
     --roll-limit-deg (None where not given)."""
@@ -213,6 +227,8 @@ def _parse(args: argparse.Namespace) -> _Opts:
         raise InvalidValueError("--hold-initial", "set", "only with --firmware arduplane")
     if hold_initial and not (args.airborne and initial is not None):
         raise InvalidValueError("--hold-initial", "set", "only with --airborne and --initial")
+    if args.tlog is not None:
+        _check_tlog(args.tlog)
     configs = []
     for i in range(count):
         tlog = args.tlog
@@ -346,11 +362,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         server.start()
     except OSError as exc:
-        print(
-            f"uavform sitl: --port: got {opts.configs[0].port}; allowed: free UDP ports "
-            f"({exc.strerror})",
-            file=sys.stderr,
-        )
+        if exc.filename is not None:  # the telemetry log, not a socket
+            what = f"--tlog: got {exc.filename!r}; allowed: a writable file path"
+        else:
+            what = f"--port: got {opts.configs[0].port}; allowed: free UDP ports"
+        print(f"uavform sitl: {what} ({exc.strerror})", file=sys.stderr)
         return 2
     if opts.hold_initial:
         _hold_initial(server)

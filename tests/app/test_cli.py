@@ -166,6 +166,22 @@ BAD = [
         ["--set", "vehicles.wing.initial.speed_mps=50"],
         "vehicles.wing.initial.speed_mps",
     ),
+    (
+        "schedule turn beyond the limit",  # was clipped to 0.5 rad/s without a word
+        ["--set", "vehicles.leader.schedule.0.turn_rate_rad_s=10"],
+        "vehicles.leader.schedule.0.turn_rate_rad_s",
+    ),
+    (
+        "schedule speed beyond the limits",
+        ["--set", "vehicles.leader.schedule.0.speed_mps=80"],
+        "vehicles.leader.schedule.0.speed_mps",
+    ),
+    ("unknown vehicle key named by id", ["--set", "vehicles.1.colour=red"], "vehicles.wing.colour"),
+    (
+        "set point ahead of the leader",
+        ["--set", "formation.wing.setpoint.bearing_rad=0"],
+        "abeam of or behind",
+    ),
 ]
 
 
@@ -365,3 +381,15 @@ def test_signal_writes_what_was_logged(tmp_path, sig, code, status):
         n = sum(1 for r in csv.DictReader(fh) if r["vehicle"] == "wing")
     assert n == summary["steps"] + 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
+
+
+def test_sitl_tlog_errors_name_tlog(tmp_path):
+    for bad, why in ((str(tmp_path), "not a directory"),
+                     (str(tmp_path / "no" / "x.tlog"), "existing directory")):  # fmt: skip
+        p = subprocess.run(
+            [sys.executable, "-m", "uavform.app.cli", "sitl", "--model", "holding",
+             "--home=-35.363,149.165,584", "--port", "14999", "--tlog", bad],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert p.returncode == 2
+        assert p.stderr.startswith("uavform sitl: --tlog:") and why in p.stderr, p.stderr

@@ -205,10 +205,11 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         raise ConfigError("vehicles", raw_vehicles, "a non-empty array of [[vehicles]] tables")
     vehicles = []
     for i, v in enumerate(raw_vehicles):
-        path = f"vehicles.{i}"
+        if not isinstance(v, Mapping):
+            raise ConfigError(f"vehicles.{i}", v, "a [[vehicles]] table")
+        path = _vehicle_path(i, v)  # by id where it has one, like formation entries
         _check_keys(v, _VEHICLE_KEYS, path)
         vid = _convert(str, _require(v, "id", path, "a string"), f"{path}.id")
-        path = _vehicle_path(i, v)
         kind = _convert(VehicleKind, _require(v, "kind", path, "a kind"), f"{path}.kind")
         initial = build(InitialSpec, _require(v, "initial", path, "a table"), f"{path}.initial")
         limits = build(VehicleLimits, v.get("limits", {}), f"{path}.limits")
@@ -224,6 +225,21 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         sched = tuple(
             build(ScheduleSegment, s, f"{path}.schedule.{j}") for j, s in enumerate(raw_sched)
         )
+        for j, seg in enumerate(sched):
+            if abs(seg.turn_rate_rad_s) > limits.max_turn_rate_rad_s + 1e-12:
+                raise ConfigError(
+                    f"{path}.schedule.{j}.turn_rate_rad_s",
+                    seg.turn_rate_rad_s,
+                    f"within the vehicle's limit ±{limits.max_turn_rate_rad_s:g} rad/s "
+                    f"({path}.limits.max_turn_rate_rad_s)",
+                )
+            if not (limits.min_speed_mps - 1e-12 <= seg.speed_mps <= limits.max_speed_mps + 1e-12):
+                raise ConfigError(
+                    f"{path}.schedule.{j}.speed_mps",
+                    seg.speed_mps,
+                    f"within the vehicle's limits [{limits.min_speed_mps:g}, "
+                    f"{limits.max_speed_mps:g}] m/s",
+                )
         times = [s.t_s for s in sched]
         if times != sorted(times) or (times and times[0] > 0.0):
             raise ConfigError(
