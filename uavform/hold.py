@@ -66,6 +66,15 @@ class HoldMappingSettings:
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
+        if self.dead_time_s > MAX_DEAD_TIME_S:
+            raise InvalidValueError(
+                "dead_time_s", self.dead_time_s,
+                f"at most {MAX_DEAD_TIME_S:g} s (autopilots show tenths of a second)",
+            )  # fmt: skip
+
+
+#: the largest dead time the predictor accepts (its queue holds d̂ / δT commands)
+MAX_DEAD_TIME_S = 10.0
 
 
 @dataclass(frozen=True, slots=True)

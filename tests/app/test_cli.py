@@ -177,6 +177,17 @@ BAD = [
         "vehicles.leader.schedule.0.speed_mps",
     ),
     ("unknown vehicle key named by id", ["--set", "vehicles.1.colour=red"], "vehicles.wing.colour"),
+    (  # was: sat at 0 % while memory grew ~15 MB/s
+        "absurd duration",
+        ["--set", "scenario.duration_s=1e12"],
+        "at most 2,000,000 log rows",
+    ),
+    ("absurd substeps", ["--set", "scenario.integrator_substeps=1000000000"], "substeps"),
+    (
+        "absurd dead time",
+        ["--set", "formation.wing.controller.hold.dead_time_s=1e6"],
+        "formation.wing.controller.hold.dead_time_s",
+    ),
     (
         "set point ahead of the leader",
         ["--set", "formation.wing.setpoint.bearing_rad=0"],
@@ -360,7 +371,7 @@ def test_signal_writes_what_was_logged(tmp_path, sig, code, status):
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "uavform.app.cli", "simulate", str(CFG), "--out", str(out),
-         "--no-plots", "--set", "scenario.duration_s=100000"],
+         "--no-plots", "--set", "scenario.duration_s=90000", "--set", "scenario.control_period_s=0.1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:

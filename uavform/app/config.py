@@ -152,6 +152,9 @@ _KIND_FIRMWARES = {
 _FOLLOWER_KEYS = {"leader", "follower", "setpoint", "controller", "setpoint_changes"}
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
 _TOP_KEYS = {"scenario", "vehicles", "formation"}
+#: a run's log is held in memory (~1 kB a row): refused beyond this many rows
+MAX_LOG_ROWS = 2_000_000
+MAX_SUBSTEPS = 1000
 
 
 def _check_keys(data: Mapping[str, Any], allowed: set[str], path: str) -> None:
@@ -197,8 +200,10 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     if not duration >= dt:
         raise ConfigError("scenario.duration_s", duration, f">= control_period_s ({dt})")
     substeps = _convert(int, sc.get("integrator_substeps", 1), "scenario.integrator_substeps")
-    if substeps < 1:
-        raise ConfigError("scenario.integrator_substeps", substeps, "an integer >= 1")
+    if not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ConfigError(
+            "scenario.integrator_substeps", substeps, f"an integer in [1, {MAX_SUBSTEPS}]"
+        )
 
     raw_vehicles = _require(data, "vehicles", "", "an array of [[vehicles]] tables")
     if not isinstance(raw_vehicles, list) or not raw_vehicles:
@@ -264,6 +269,14 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
         raise ConfigError("vehicles.id", ids, "unique vehicle ids")
+    rows = (math.floor(duration / dt + 1e-9) + 1) * len(vehicles)
+    if rows > MAX_LOG_ROWS:
+        raise ConfigError(
+            "scenario.duration_s",
+            duration,
+            f"a run of at most {MAX_LOG_ROWS:,} log rows (ticks × vehicles; this one has "
+            f"{rows:,.0f}): shorten duration_s or raise control_period_s",
+        )
 
     raw_form = data.get("formation", [])
     if not isinstance(raw_form, list):
