@@ -371,7 +371,8 @@ def test_signal_writes_what_was_logged(tmp_path, sig, code, status):
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "uavform.app.cli", "simulate", str(CFG), "--out", str(out),
-         "--no-plots", "--set", "scenario.duration_s=90000", "--set", "scenario.control_period_s=0.1"],
+         "--no-plots", "--set", "scenario.duration_s=90000",
+         "--set", "scenario.control_period_s=0.1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
