@@ -329,7 +329,9 @@ def test_a_dying_sitl_is_an_error_naming_the_vehicle():
     assert killed and ("exited" in str(exc.value) or "heartbeat" in str(exc.value))
     assert sitl_children(os.getpid()) == []
     # the caller still has what was logged up to the fault
-    assert record.ticks_done >= 30 and len(rows) == 2 * record.ticks_done
+    # (real time: a loaded machine may skip ticks, so count rows, not tick indices)
+    assert record.ticks_done >= 30 and len(rows) >= 60 and len(rows) % 2 == 0
+    assert rows[-1][0] == pytest.approx((record.ticks_done - 1) * sc.dt_s)
     assert set(record.agents) == {"wing"}
 
 

@@ -55,7 +55,8 @@ class FleetRun:
 
     agents: dict[str, FollowerAgent] = field(default_factory=dict)
     initial_states: dict[str, VehicleState] = field(default_factory=dict)
-    #: ticks completed (the last one logged is t = (ticks_done - 1)·δT)
+    #: ticks up to the last completed one (it was t = (ticks_done - 1)·δT; a real-time
+    #: clock may have skipped some on the way, so rows may be fewer than ticks × vehicles)
     ticks_done: int = 0
     #: ticks a complete run has (duration / δT + 1)
     ticks: int = 0
