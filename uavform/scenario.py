@@ -14,6 +14,7 @@ from uavform.errors import ConfigError, InvalidValueError
 from uavform.geometry import Edge, FormationGraph
 from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
+from uavform.supervision import SupervisorSettings
 from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
 
 
@@ -104,6 +105,11 @@ class FollowerSpec:
     controller: ControllerSpec
     #: (t_s, new set point) changes at run time (§7.3.1)
     setpoint_changes: tuple[tuple[float, FormationSetpoint | LeaderFrameOffset], ...] = ()
+    #: the controller flown while the leader link is degraded (C3 for C2: pose only),
+    #: same period and hold mapping as ``controller`` (uavform.supervision)
+    fallback: ControllerSpec | None = None
+    #: link supervision thresholds (None: the defaults where a link is supervised)
+    supervision: SupervisorSettings | None = None
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,11 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Collection
 from typing import Any
 
+from bridges.zenoh.faults import LinkFault
 from bridges.zenoh.payload import (
     ClockMsg,
     FormationMsg,
@@ -59,6 +60,31 @@ class FleetBus:
         self._publishers: dict[str, Any] = {}
         self._entities: list[Any] = []
         self._seq: Counter[str] = Counter()
+        #: vehicle -> the newest tick received (faulted states included: a stepped follower
+        #: knows the tick was sent even when the fault hides it)
+        self.seen_tick: dict[str, int] = {}
+        self.seen_alive: set[str] = set()
+        self._faults: dict[str, tuple[LinkFault, Any]] = {}
+        self._delayed: dict[str, deque[tuple[float, StateMsg, float]]] = {}
+        self.faulted: Counter[str] = Counter()
+
+    def inject(self, vehicle: str, fault: LinkFault) -> None:
+        """Apply ``fault`` to the states received from ``vehicle`` (bridges.zenoh.faults)."""
+        with self._cond:
+            self._faults[vehicle] = (fault, fault.rng())
+            self._delayed[vehicle] = deque()
+
+    def visible(self, vehicle: str, t_s: float) -> tuple[StateMsg, float] | None:
+        """The newest state of ``vehicle`` visible at fleet time ``t_s`` (delayed states are
+        released once ``t_s`` reaches their stamp plus the delay)."""
+        with self._cond:
+            q = self._delayed.get(vehicle)
+            while q and q[0][0] <= t_s + 1e-9:
+                _, msg, rx = q.popleft()
+                cur = self.latest.get(vehicle)
+                if cur is None or msg.t_s > cur[0].t_s:
+                    self.latest[vehicle] = (msg, rx)
+            return self.latest.get(vehicle)
 
     # -- subscriptions ------------------------------------------------------------------
 
@@ -171,7 +197,21 @@ class FleetBus:
             if not self._accept("state", vid, msg, msg.t_s):
                 return
             self.received["state"] += 1
-            self.latest[vid] = (msg, now)
+            self.seen_tick[vid] = max(self.seen_tick.get(vid, -1), msg.tick)
+            fault = self._faults.get(vid)
+            if fault is None:
+                self.latest[vid] = (msg, now)
+            else:
+                f, rng = fault
+                if f.cut_at(msg.t_s):
+                    self.faulted["cut"] += 1
+                elif f.active(msg.t_s) and f.drop > 0.0 and rng.random() < f.drop:
+                    self.faulted["dropped"] += 1
+                elif f.active(msg.t_s) and f.delay_s > 0.0:
+                    self.faulted["delayed"] += 1
+                    self._delayed[vid].append((msg.t_s + f.delay_s, msg, now))
+                else:
+                    self.latest[vid] = (msg, now)
             self._cond.notify_all()
 
     def _on_log(self, sample: Any) -> None:
@@ -247,6 +287,7 @@ class FleetBus:
             return
         up = sample.kind == zenoh.SampleKind.PUT
         with self._cond:
+            self.seen_alive.add(vid)
             if up:
                 self.alive.add(vid)
             else:
@@ -267,6 +308,7 @@ class FleetBus:
                 "received": dict(self.received),
                 "rejected": dict(self.rejected),
                 "ignored_vehicles": dict(self.ignored),
+                "faulted": dict(self.faulted),
                 "last_rejection": self.last_rejection,
             }
 

@@ -213,3 +213,67 @@ def test_five_uav_chain_holds_its_shape(tmp_path):
         assert abs(f["final_bearing_error_rad"]) < 0.02, vid
         assert f["min_range_m"] > 40.0, vid
         assert s["agents"][vid]["zenoh"]["received"]["state"] == 4001, vid
+
+
+def _wing_rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        return [r for r in csv.DictReader(fh) if r["vehicle"] == "wing"]
+
+
+def test_degraded_link_hands_over_to_c3_and_back_and_a_cut_to_the_failsafe(tmp_path):
+    """50 % drop + 200 ms delay on the leader link from 60 to 90 s (the leader turns at
+    60-75 s), then a 6 s cut at 150 s: C3 takes over and C2 returns when the link heals;
+    the cut leads to the failsafe after lost_timeout_s and a rejoin through C3."""
+    out = tmp_path / "fly"
+    rc = main(["fly", "fleet/c2_pair", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--set", 'formation.wing.fallback={type="C3"}',
+               "--link-fault", "wing:drop=0.5,delay=0.2,from=60,to=90,cut=150-156",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    wing = s["followers"]["wing"]
+    assert wing["events"] == {"link_degraded": 3, "link_primary": 2, "link_lost": 1}
+    sw = json.loads((out / "agents" / "wing" / "summary.json").read_text())["supervision"]
+    seq = [(round(x["t_s"], 2), x["to"]) for x in sw["wing"]]
+    assert [m for _, m in seq] == ["degraded", "primary", "degraded", "lost", "degraded",
+                                   "primary"]  # fmt: skip
+    t = dict(enumerate(t for t, _ in seq))
+    assert 60.0 <= t[0] < 61.0  # within a second of the fault
+    assert 90.0 <= t[1] < 100.0  # back to C2 once the link is good for 2 s
+    assert t[3] == pytest.approx(152.0, abs=0.1)  # lost 2 s into the cut
+    assert t[4] == pytest.approx(156.0, abs=0.1)  # rejoined when states came back
+    faulted = s["agents"]["wing"]["zenoh"]["faulted"]
+    assert faulted["cut"] == 120 and 0.4 < faulted["dropped"] / 600 < 0.6
+    rows = _wing_rows(out)
+    window = [r for r in rows if 60.0 <= float(r["t_s"]) <= 95.0]
+    # measured: 4.1 m / 0.054 rad with C3 taking over (C2 on the dead-reckoned states
+    # alone: 3.8 m / 0.046 rad; no fault: 1.1 m / 0.010 rad over the same turn)
+    assert max(abs(float(r["range_error_m"])) for r in window) < 6.0
+    assert max(abs(float(r["bearing_error_rad"])) for r in window) < 0.08
+    lost = [r for r in rows if 152.1 <= float(r["t_s"]) < 155.95]
+    assert lost and all(float(r["cmd_turn_rate_rad_s"]) == 0.0 for r in lost)  # heading held
+    assert len({r["cmd_speed_mps"] for r in lost}) == 1  # the last speed kept
+    for r in rows:  # never NaN or out of limits, through every switch
+        v, w = float(r["cmd_speed_mps"]), float(r["cmd_turn_rate_rad_s"])
+        assert 12.0 <= v <= 35.0 and abs(w) <= 0.5
+    assert abs(wing["final_range_error_m"]) < 0.05 and abs(wing["final_bearing_error_rad"]) < 1e-3
+
+
+def test_leader_agent_killed_follower_flies_its_failsafe(tmp_path):
+    out = tmp_path / "fly"
+    rc = main(["fly", "fleet/c2_pair", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--set", "scenario.duration_s=40", "--kill-agent", "leader@20", "--keep-going",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete" and "leader" in s["lost_agents"]
+    sw = json.loads((out / "agents" / "wing" / "summary.json").read_text())["supervision"]
+    lost = [x for x in sw["wing"] if x["to"] == "lost"]
+    assert len(lost) == 1
+    # the liveliness token goes with the process: lost well within lost_timeout_s (2 s)
+    assert 20.0 <= lost[0]["t_s"] <= 22.0
+    rows = _wing_rows(out)
+    assert float(rows[-1]["t_s"]) == pytest.approx(40.0)  # the follower flew on to the end
+    after = [r for r in rows if float(r["t_s"]) > lost[0]["t_s"]]
+    assert after and all(float(r["cmd_turn_rate_rad_s"]) == 0.0 for r in after)
+    assert all(12.0 <= float(r["cmd_speed_mps"]) <= 35.0 for r in after)

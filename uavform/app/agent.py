@@ -16,10 +16,17 @@ from dataclasses import dataclass
 from typing import Any
 
 from uavform.controllers import registry
-from uavform.controllers.base import ControllerStep, LeaderPlan
+from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
 from uavform.hold import HoldMapper
 from uavform.prediction import extrapolate, predict_own, predictor_model
 from uavform.scenario import FollowerSpec, ScheduleSegment
+from uavform.supervision import (
+    LinkMode,
+    LinkSample,
+    SupervisorMemory,
+    SupervisorSettings,
+    supervise,
+)
 from uavform.types import (
     FormationSetpoint,
     HoldCommand,
@@ -143,12 +150,16 @@ class FollowerAgent:
     __slots__ = (
         "controller",
         "every",
+        "fallback",
+        "fallback_kinds",
+        "fallback_memory",
         "hold",
         "hold_memory",
         "in_flight",
         "last",
         "leader",
         "leader_kind",
+        "link_mode",
         "memory",
         "name",
         "plan_dt_s",
@@ -156,6 +167,9 @@ class FollowerAgent:
         "setpoint_kind",
         "spec",
         "stats",
+        "sup_memory",
+        "sup_settings",
+        "switches",
         "vid",
     )
 
@@ -173,6 +187,20 @@ class FollowerAgent:
         self.hold_memory = self.hold.reset(own)
         self.leader_kind = getattr(self.controller, "leader_input", VehicleState)
         self.setpoint_kind = getattr(self.controller, "setpoint_input", None)
+        # link supervision (uavform.supervision): the fallback is stepped every update
+        # (shadow), so its memory is warm when the link degrades
+        fb = spec.fallback
+        self.fallback = registry.build(fb.type, fb.settings) if fb is not None else None
+        self.fallback_memory = self.fallback.reset() if self.fallback is not None else None
+        self.fallback_kinds = (
+            getattr(self.fallback, "leader_input", VehicleState),
+            getattr(self.fallback, "setpoint_input", None),
+        )
+        self.sup_settings = spec.supervision or SupervisorSettings()
+        self.sup_memory = SupervisorMemory()
+        self.link_mode = LinkMode.PRIMARY
+        #: (t_s, from mode, to mode, reason) of every switch
+        self.switches: list[tuple[float, str, str, str]] = []
         # spacing of the plans this controller publishes and expects (its own δT)
         self.plan_dt_s = float(getattr(spec.controller.settings, "dt_s", spec.controller.period_s))
         self.last: tuple[HoldCommand, ControllerStep] | None = None
@@ -212,8 +240,12 @@ class FollowerAgent:
         lst: VehicleState,
         sp: FormationSetpoint | LeaderFrameOffset,
         board: PlanBoard,
+        link: LinkSample | None = None,
     ) -> tuple[HoldCommand, ControllerStep]:
-        """One controller step and the hold mapping; returns (command, step)."""
+        """One controller step and the hold mapping; returns (command, step).  ``link``:
+        the leader link as the follower sees it (None: a perfect link, no supervision)."""
+        if link is not None:
+            self._supervise(t, link)
         in_flight = self.in_flight
         st_ctrl, t_ctrl = st, t
         if in_flight is not None:  # evaluate the law where the next command takes effect
@@ -221,7 +253,43 @@ class FollowerAgent:
             t_ctrl = t + (st_ctrl.t_s - st.t_s)
             if self.leader_kind is not Pose:
                 lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)
-        kind = self.leader_kind
+        mode = self.link_mode
+        if mode is LinkMode.LOST:
+            return self._failsafe(st_ctrl)
+        res = self._law(
+            self.controller, self.memory, (self.leader_kind, self.setpoint_kind),
+            t, t_ctrl, st_ctrl, lst, sp, board,
+        )  # fmt: skip
+        self.memory = res.memory
+        if self.fallback is not None:
+            fres = self._law(
+                self.fallback, self.fallback_memory, self.fallback_kinds,
+                t, t_ctrl, st_ctrl, lst, sp, board,
+            )  # fmt: skip
+            self.fallback_memory = fres.memory
+            if mode is LinkMode.DEGRADED:
+                res = fres
+        if res.plan:
+            start = res.info.get("plan_start_t_s", t + self.plan_dt_s)
+            board.publish(self.vid, start, self.plan_dt_s, tuple(res.plan))
+        cmd, self.hold_memory, sat = self.hold.map(
+            res.output, st_ctrl, lst.alt_m + sp.alt_offset_m, self.hold_memory
+        )
+        return self._done(cmd, res, sat.speed or sat.turn_rate)
+
+    def _law(
+        self,
+        controller: Any,
+        memory: Any,
+        kinds: tuple[Any, Any],
+        t: float,
+        t_ctrl: float,
+        st_ctrl: VehicleState,
+        lst: VehicleState,
+        sp: FormationSetpoint | LeaderFrameOffset,
+        board: PlanBoard,
+    ) -> ControllerStep:
+        kind, sp_kind = kinds
         if kind is Pose:
             lead_in: Any = lst.pose()
         elif kind is LeaderPlan:
@@ -229,29 +297,48 @@ class FollowerAgent:
             lead_in = LeaderPlan(lst, lp, pdt)
         else:
             lead_in = lst
-        if self.setpoint_kind is LeaderFrameOffset and isinstance(sp, FormationSetpoint):
+        if sp_kind is LeaderFrameOffset and isinstance(sp, FormationSetpoint):
             sp_in: Any = sp.to_offset()
-        elif self.setpoint_kind is FormationSetpoint and isinstance(sp, LeaderFrameOffset):
+        elif sp_kind is FormationSetpoint and isinstance(sp, LeaderFrameOffset):
             sp_in = sp.to_setpoint()
         else:
             sp_in = sp
-        res = self.controller.step(t_ctrl, st_ctrl, lead_in, sp_in, self.memory)
-        self.memory = res.memory
-        if res.plan:
-            start = res.info.get("plan_start_t_s", t + self.plan_dt_s)
-            board.publish(self.vid, start, self.plan_dt_s, tuple(res.plan))
-        cmd, self.hold_memory, sat = self.hold.map(
-            res.output, st_ctrl, lst.alt_m + sp.alt_offset_m, self.hold_memory
+        return controller.step(t_ctrl, st_ctrl, lead_in, sp_in, memory)
+
+    def _supervise(self, t: float, link: LinkSample) -> None:
+        before = self.link_mode
+        mode, self.sup_memory, why = supervise(
+            t, self.spec.controller.period_s, link, self.sup_memory, self.sup_settings
         )
-        if in_flight is not None:
-            in_flight.append(cmd)
+        self.link_mode = mode  # DEGRADED without a fallback: the primary law goes on
+        if why is None:
+            return
+        self.switches.append((t, before.value, mode.value, why))
+        ev = self.stats["events"]
+        name = f"link_{mode.value}"
+        ev[name] = ev.get(name, 0) + 1
+
+    def _failsafe(self, st: VehicleState) -> tuple[HoldCommand, ControllerStep]:
+        """Leader lost: keep the last speed and altitude, hold the heading (turn rate 0)."""
+        last = self.last[0] if self.last is not None else None
+        speed = last.speed_mps if last is not None else st.speed_mps
+        alt = last.alt_m if last is not None else st.alt_m
+        cmd, sat = self.hold.limits.clamp(HoldCommand(speed, 0.0, alt))
+        res = ControllerStep(ExtendedInput(0.0, 0.0), None, frozenset(), {"failsafe": 1.0})
+        return self._done(cmd, res, sat.speed or sat.turn_rate)
+
+    def _done(
+        self, cmd: HoldCommand, res: ControllerStep, saturated: bool
+    ) -> tuple[HoldCommand, ControllerStep]:
+        if self.in_flight is not None:
+            self.in_flight.append(cmd)
         self.last = (cmd, res)
         stats = self.stats
         if res.events:
             ev = stats["events"]
             for e in res.events:
                 ev[e.value] = ev.get(e.value, 0) + 1
-        stats["sat"] += sat.speed or sat.turn_rate
+        stats["sat"] += saturated
         stats["n"] += 1
         return self.last
 

@@ -199,6 +199,16 @@ def _seconds(option: str, text: str) -> float:
     return x
 
 
+def _fleet_time(option: str, text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not (x >= 0.0 and x < float("inf")):
+        raise InvalidValueError(option, text, "a fleet time in seconds >= 0")
+    return x
+
+
 def _zenoh_settings(args: argparse.Namespace) -> Any:
     from bridges.zenoh import ZenohSettings
 
@@ -236,6 +246,7 @@ def _add_zenoh_arguments(
 
 def _cmd_agent(args: argparse.Namespace) -> int:
     """``agent CONFIG --vehicle ID``: one vehicle of a distributed fleet."""
+    from bridges.zenoh.faults import LinkFault
     from uavform.app import config
     from uavform.app.fly import fleet_name, watch_stdin_then_terminate
     from uavform.app.mavlink_run import parse_home
@@ -260,6 +271,10 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         epoch_unix_s=epoch,
         safe_mode=args.safe_mode,
         start_timeout_s=_seconds("--start-timeout", args.start_timeout),
+        link_fault=LinkFault.parse(args.link_fault) if args.link_fault else None,
+        kill_sitl_at_s=None
+        if args.kill_sitl_at is None
+        else _fleet_time("--kill-sitl-at", args.kill_sitl_at),
     )
     if options.vehicle not in {v.id for v in scenario.vehicles}:
         raise InvalidValueError(
@@ -279,6 +294,27 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _fly_faults(args: argparse.Namespace) -> tuple[tuple[str, str, str], ...]:
+    """(vehicle, agent option, value) of --link-fault VEHICLE:SPEC, --kill-agent
+    VEHICLE@T, --kill-sitl VEHICLE@T."""
+    from bridges.zenoh.faults import LinkFault
+
+    out = []
+    for spec in args.link_fault or ():
+        vid, sep, rest = spec.partition(":")
+        if not sep or not vid:
+            raise InvalidValueError("--link-fault", spec, "VEHICLE:drop=F,delay=S,...")
+        LinkFault.parse(rest)  # checked here
+        out.append((vid, "--link-fault", rest))
+    for opt, items in (("--kill-agent", args.kill_agent), ("--kill-sitl", args.kill_sitl)):
+        for spec in items or ():
+            vid, sep, t = spec.partition("@")
+            if not sep or not vid:
+                raise InvalidValueError(opt, spec, "VEHICLE@T (fleet seconds)")
+            out.append((vid, opt, str(_fleet_time(opt, t))))
+    return tuple(out)
+
+
 def _cmd_fly(args: argparse.Namespace) -> int:
     """``fly CONFIG``: the fleet as one agent process per vehicle over Zenoh."""
     from uavform.app import config
@@ -295,6 +331,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         home=args.home,
         overrides=tuple(args.set or ()),
         router=args.zenoh_router,
+        faults=_fly_faults(args),
+        keep_going=args.keep_going,
     )
     from uavform.app.zenoh_agent import check_agent_run
 
@@ -448,6 +486,14 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--mavlink", metavar="URL", help="the autopilot (default: spawn a SITL)")
     a.add_argument("--epoch", help="the fleet's epoch, UTC seconds (default: wait for the "
                    "fleet clock on Zenoh)")  # fmt: skip
+    a.add_argument(
+        "--link-fault", metavar="SPEC",
+        help="faults on the leader link: drop=F,delay=S,from=T,to=T,cut=T1-T2,seed=N",
+    )  # fmt: skip
+    a.add_argument(
+        "--kill-sitl-at", metavar="T",
+        help="SIGKILL this agent's spawned SITL at fleet time T (fault injection)",
+    )  # fmt: skip
     a.add_argument("--start-timeout", default="120",
                    help="seconds to wait for the fleet clock (default 120)")  # fmt: skip
     a.add_argument("--safe-mode", default="loiter", choices=("loiter", "rtl", "none"),
@@ -464,6 +510,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("config", help="scenario TOML file or bundled name")
     _add_run_arguments(f)
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    fl = f.add_argument_group("faults to inject (docs/zenoh.md)")
+    fl.add_argument(
+        "--link-fault", action="append", metavar="VEHICLE:SPEC",
+        help="faults on VEHICLE's leader link, e.g. wing:drop=0.5,delay=0.2,from=60,to=90",
+    )  # fmt: skip
+    fl.add_argument("--kill-agent", action="append", metavar="VEHICLE@T",
+                    help="SIGKILL VEHICLE's agent at fleet time T")  # fmt: skip
+    fl.add_argument("--kill-sitl", action="append", metavar="VEHICLE@T",
+                    help="SIGKILL VEHICLE's SITL at fleet time T")  # fmt: skip
+    f.add_argument("--keep-going", action="store_true",
+                   help="a dead agent does not end the fleet (the others fly on)")  # fmt: skip
     f.add_argument(
         "--zenoh-router", metavar="ENDPOINT",
         help="monitor and agents are clients of this router (`uavform router`) instead of "

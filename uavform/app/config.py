@@ -32,6 +32,7 @@ from uavform.scenario import (
     ScheduleSegment,
     VehicleSpec,
 )
+from uavform.supervision import SupervisorSettings
 from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
 
 CONFIG_ROOT = Path(__file__).resolve().parents[2] / "configs"
@@ -149,7 +150,9 @@ _KIND_FIRMWARES = {
     VehicleKind.FIXED_WING: ("arduplane", "px4"),
     VehicleKind.UNICYCLE: ("ardurover", "arducopter", "px4"),
 }
-_FOLLOWER_KEYS = {"leader", "follower", "setpoint", "controller", "setpoint_changes"}
+_FOLLOWER_KEYS = {
+    "leader", "follower", "setpoint", "controller", "setpoint_changes", "fallback", "supervision"
+}  # fmt: skip
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
 _TOP_KEYS = {"scenario", "vehicles", "formation"}
 #: a run's log is held in memory (~1 kB a row): refused beyond this many rows
@@ -314,10 +317,24 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         settings = build(settings_cls, c.get("settings", {}), f"{cpath}.settings")
         period = _convert(float, c.get("period_s", dt), f"{cpath}.period_s")
         hold = build(HoldMappingSettings, c.get("hold", {}), f"{cpath}.hold")
+        fallback = None
+        if "fallback" in f:
+            fb, fpath = f["fallback"], f"{path}.fallback"
+            if not isinstance(fb, Mapping):
+                raise ConfigError(fpath, fb, "a table {type, settings}")
+            _check_keys(fb, {"type", "settings"}, fpath)
+            ftype = _convert(str, _require(fb, "type", fpath, "a controller name"), f"{fpath}.type")
+            _, fsettings_cls = registry.lookup(ftype, f"{fpath}.type")
+            fsettings = build(fsettings_cls, fb.get("settings", {}), f"{fpath}.settings")
+            fallback = ControllerSpec(ftype, fsettings, period, hold)
+        supervision = (
+            build(SupervisorSettings, f["supervision"], f"{path}.supervision")
+            if "supervision" in f
+            else None
+        )
+        primary = ControllerSpec(ctype, settings, period, hold)
         followers.append(
-            FollowerSpec(
-                leader, follower, sp, ControllerSpec(ctype, settings, period, hold), tuple(changes)
-            )
+            FollowerSpec(leader, follower, sp, primary, tuple(changes), fallback, supervision)
         )
     try:
         return Scenario(

@@ -25,6 +25,7 @@ from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, setpoint_at
 from uavform.autopilot import HoldingAutopilot
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
+from uavform.supervision import LinkSample
 from uavform.types import HoldCommand, Saturation, VehicleState
 
 Row = tuple[Any, ...]
@@ -114,6 +115,8 @@ def run_fleet(
     next_segment = dict.fromkeys(scripted, 0)
     order = [v for v in scenario.graph.topological_order() if own is None or v in own]
     report_every = max(1, n_steps // 200)
+    #: a clock that sees links (Zenoh) reports each leader link's quality: supervision
+    link_of: Callable[[str], LinkSample | None] | None = getattr(clock, "link", None)
     k = 0
     while k <= n_steps:
         k = clock.begin(k)
@@ -156,7 +159,8 @@ def run_fleet(
             spec = agent.spec
             sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
             if agent.due(k):
-                cmd, _ = agent.update(t, st, lst, sp, board)
+                link = link_of(agent.leader) if link_of is not None else None
+                cmd, _ = agent.update(t, st, lst, sp, board, link)
             else:
                 cmd = agent.last[0]  # type: ignore[index]
             sat = _send(vid, veh, cmd)

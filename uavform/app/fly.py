@@ -56,6 +56,11 @@ class FlyOptions:
     overrides: tuple[str, ...] = ()
     #: a Zenoh router endpoint: monitor and agents are its clients (default: peers)
     router: str | None = None
+    #: (vehicle, option, value): --link-fault / --kill-sitl go to that vehicle's agent,
+    #: --kill-agent is done by the monitor
+    faults: tuple[tuple[str, str, str], ...] = ()
+    #: a dead agent does not end the fleet
+    keep_going: bool = False
     extra_agent_args: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -131,7 +136,8 @@ class Monitor:
 
     def __init__(self, scenario: Scenario, dt_s: float, rows: list[tuple[Any, ...]]) -> None:
         self.order = scenario.graph.topological_order()
-        self.n = len(self.order)
+        #: the vehicles whose rows complete a tick (a dead agent's are no longer awaited)
+        self.expected = set(self.order)
         self.dt_s = dt_s
         self.rows = rows
         self.pending: dict[int, dict[str, tuple[Any, ...]]] = {}
@@ -149,10 +155,24 @@ class Monitor:
         got = self.pending.setdefault(msg.tick, {})
         got[msg.vehicle] = tuple(msg.row)
         self.latest_tick[msg.vehicle] = msg.tick
-        while len(self.pending.get(self.complete_ticks, ())) == self.n:
-            done = self.pending.pop(self.complete_ticks)
-            self.rows.extend(done[v] for v in self.order)
+        self._complete()
+
+    def _complete(self) -> None:
+        while self.expected <= self.pending.get(self.complete_ticks, {}).keys():
+            done = self.pending.pop(self.complete_ticks, {})
+            self.rows.extend(done[v] for v in self.order if v in done)
             self.complete_ticks += 1
+
+    def lose(self, vid: str) -> None:
+        """``vid``'s agent is gone: ticks complete without it from now on."""
+        with self._lock:
+            self.expected.discard(vid)
+            self._complete()
+
+    def fleet_time_s(self) -> float:
+        """The fleet time every awaited vehicle has logged up to."""
+        with self._lock:
+            return max(0, self.complete_ticks - 1) * self.dt_s
 
     def flush(self) -> None:
         """The incomplete ticks' rows too (a vehicle that missed ticks, or a cut run)."""
@@ -181,6 +201,11 @@ def agent_argv(
         argv.append(f"--home={options.home}")
     for s in options.overrides:
         argv.append(f"--set={s}")
+    for v, opt, value in options.faults:
+        if v == vid and opt == "--link-fault":
+            argv.append(f"--link-fault={value}")
+        elif v == vid and opt == "--kill-sitl":
+            argv.append(f"--kill-sitl-at={value}")
     argv.extend(options.extra_agent_args)
     return argv
 
@@ -206,6 +231,9 @@ def run_fly(
     n_steps = round(scenario.duration_s / dt)
     fleet = options.fleet or fleet_name(scenario)
     ids = [v.id for v in scenario.vehicles]
+    for vid, opt, _ in options.faults:
+        if vid not in ids:
+            raise InvalidValueError(opt, vid, "a vehicle of the fleet: " + ", ".join(ids))
     if options.router is not None:
         endpoint = options.router
         settings = ZenohSettings(mode="client", connect=(endpoint,), listen=())
@@ -231,10 +259,25 @@ def run_fly(
             )
         say(f"fleet {fleet!r}: {len(ids)} agent(s) started, Zenoh at {endpoint}")
 
+        kills = {v: float(t) for v, opt, t in options.faults if opt == "--kill-agent"}
+        lost: dict[str, str] = state.setdefault("lost_agents", {})
+
         def check_children() -> None:
+            t_fleet = monitor.fleet_time_s()
+            for vid, t_kill in list(kills.items()):
+                if t_fleet >= t_kill - 1e-9:  # the injected fault
+                    agents[vid].proc.kill()
+                    agents[vid].proc.wait()
+                    del kills[vid]
+                    say(f"{vid}: agent killed at fleet time {t_fleet:.2f} s (--kill-agent)")
             for vid, a in agents.items():
-                if (why := a.died()) is not None:
+                if vid in lost or (why := a.died()) is None:
+                    continue
+                if not options.keep_going:
                     raise LinkError(f"vehicle {vid}: {why}")
+                lost[vid] = why
+                monitor.lose(vid)
+                say(f"{vid}: {why}; the fleet goes on (--keep-going)")
 
         deadline = time.monotonic() + options.startup_timeout_s
         while not bus.wait(lambda: bus.alive >= set(ids), 0.5):
@@ -256,6 +299,7 @@ def run_fly(
         if stepped:
             for k in range(n_steps + 1):
                 t_wait = time.monotonic()
+                check_children()
                 while not bus.wait(lambda k=k: monitor.complete_ticks > k, CLOCK_RESEND_S):
                     check_children()
                     if time.monotonic() - t_wait > options.tick_timeout_s:
@@ -314,7 +358,8 @@ def run_fly(
             with contextlib.suppress(Exception):
                 session.close()
         monitor.flush()
-    failed = {v: rc for v, rc in exits.items() if rc != 0}
+    lost = state.get("lost_agents", {})
+    failed = {v: rc for v, rc in exits.items() if rc != 0 and v not in lost}
     if failed:
         tails = "; ".join(f"{v}: {state['stderr'][v] or rc}" for v, rc in failed.items())
         raise LinkError(f"agents ended with errors: {tails}")
@@ -362,6 +407,7 @@ def fly_result(
         "agents": agents,
         "monitor_zenoh": state.get("zenoh", {}),
         "presence": state.get("presence", []),
+        "lost_agents": state.get("lost_agents", {}),
     }
     return MavlinkRunResult(scenario, rows, followers, steps, status, extra=extra)
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bridges.zenoh import FleetBus, LogMsg, Plan, StateMsg, ZenohSettings, open_session
+from bridges.zenoh.faults import LinkFault
 from bridges.zenoh.payload import SCHEMA_VERSION, check_name
 from uavform.app.agent import PlanBoard
 from uavform.app.fleet import FleetRun, run_fleet
@@ -59,6 +60,7 @@ from uavform.app.signals import sigterm_as_interrupt
 from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario
+from uavform.supervision import LinkSample
 from uavform.types import VehicleKind, VehicleState
 
 SAFE_MODES = ("loiter", "rtl", "none")
@@ -91,6 +93,10 @@ class AgentOptions:
     leader_timeout_s: float = 2.0
     safe_mode: str = "loiter"
     startup_timeout_s: float = 30.0
+    #: faults injected on the leader link (bridges.zenoh.faults)
+    link_fault: LinkFault | None = None
+    #: fleet time at which the agent SIGKILLs its own spawned SITL (a fault to inject)
+    kill_sitl_at_s: float | None = None
 
     def __post_init__(self) -> None:
         check_name("--vehicle", self.vehicle)
@@ -159,6 +165,8 @@ class ZenohAgentClock:
         self.stepped = options.clock == "stepped"
         self.leader_state: VehicleState | None = None
         self.leader_ages: list[float] = []
+        self.link_sample: LinkSample | None = None
+        self._last_msg: StateMsg | None = None
         self.seq = 0
 
     def start(self) -> float:
@@ -209,6 +217,9 @@ class ZenohAgentClock:
             raise FleetStopped
 
     def begin(self, k: int) -> int:
+        kill_at = self.options.kill_sitl_at_s
+        if kill_at is not None and k * self.dt_s >= kill_at - 1e-9:
+            self._kill_own_sitl()
         if self.stepped:
             self._wait_tick(k)
         elif self.bus.clock is not None and self.bus.clock.stop:
@@ -220,6 +231,13 @@ class ZenohAgentClock:
         if self.leader is not None:
             self.leader_state = self._leader_at(k, t)
         return k
+
+    def _kill_own_sitl(self) -> None:
+        """The injected fault ``kill_sitl_at_s``: SIGKILL this agent's SITL child."""
+        lv = self.inner.vehicles[self.vid]
+        if lv.process is not None and lv.process.proc.poll() is None:
+            lv.process.proc.kill()
+            lv.process.proc.wait()
 
     def _state_msg(self, k: int, st: VehicleState) -> StateMsg:
         lat, lon, alt_amsl = self.frame.from_local(st.north_m, st.east_m, st.alt_m)
@@ -236,29 +254,46 @@ class ZenohAgentClock:
     def _leader_at(self, k: int, t: float) -> VehicleState:
         bus, lid = self.bus, self.leader
         assert lid is not None
-        if self.stepped:
-            fresh = lambda: (g := bus.latest.get(lid)) is not None and g[0].tick >= k  # noqa: E731
+        if self.stepped:  # the leader's tick-k state was sent (perhaps hidden by a fault),
+            # or the leader is gone (its liveliness token with it)
+            def sent() -> bool:
+                gone = lid in bus.seen_alive and lid not in bus.alive
+                return gone or bus.seen_tick.get(lid, -1) >= k
+
             wait_s = self.options.tick_timeout_s
         else:  # real time: at the first tick, wait for the leader's first state
-            fresh = lambda: lid in bus.latest  # noqa: E731
+            sent = lambda: lid in bus.latest  # noqa: E731
             wait_s = self.options.leader_timeout_s / self.options.speedup if k == 0 else 0.0
-        if wait_s > 0.0 and not bus.wait(fresh, wait_s):
+        if wait_s > 0.0 and not bus.wait(sent, wait_s) and self.leader_state is None:
             raise LinkError(f"leader {lid}: no state on Zenoh within {wait_s:g} s")
-        got = bus.latest.get(lid)
+        got = bus.visible(lid, t)
         if got is None:
-            raise LinkError(f"leader {lid}: no state on Zenoh")
-        msg = got[0]
+            if self.leader_state is None:
+                raise LinkError(f"leader {lid}: no state on Zenoh")
+            msg = None
+        else:
+            msg = got[0]
+        if msg is None:  # nothing visible yet (all hidden by a fault): the last one known
+            assert self.leader_state is not None and self._last_msg is not None
+            msg = self._last_msg
         age = t - msg.t_s
         self.leader_ages.append(age)
-        if age > self.options.leader_timeout_s:
-            raise LinkError(
-                f"leader {lid}: lost (newest state {age:.2f} s old, more than "
-                f"{self.options.leader_timeout_s:g} s)"
-            )
+        present = lid in bus.alive or lid not in bus.seen_alive
+        self.link_sample = LinkSample(
+            age_s=max(0.0, age),
+            fresh=self._last_msg is None or msg.seq != self._last_msg.seq,
+            has_rates=msg.has_rates,
+            present=present,
+        )
+        self._last_msg = msg
         if msg.plan is not None:
             p = msg.plan
             self.board.plans[lid] = (p.start_t_s, p.dt_s, p.inputs)
         return extrapolate(msg.vehicle_state(), min(max(age, 0.0), MAX_EXTRAPOLATION_S), t)
+
+    def link(self, vid: str) -> LinkSample | None:
+        """The leader link's quality at this tick (the fleet loop's supervision input)."""
+        return self.link_sample if vid == self.leader else None
 
     def observe(self, vid: str, reference: bool) -> VehicleState:
         if vid == self.vid:
@@ -360,6 +395,9 @@ def run_agent(
             bus.subscribe_clock()
             if leader is not None:
                 bus.subscribe_states([leader])
+                bus.subscribe_presence()
+                if options.link_fault is not None:
+                    bus.inject(leader, options.link_fault)
             lv = _connect_vehicle(scenario, options, say)
             linked = {vid: lv}
             inner: RealTimeClock | SteppedSitlClock
@@ -415,6 +453,10 @@ def run_agent(
         "cpu_s": round(time.process_time(), 3),
         "zenoh": bus.stats() if bus is not None else {},
         "links": {vid: lv.link_stats(scenario.duration_s)},
+        "supervision": {
+            v: [{"t_s": t, "from": a, "to": b, "reason": why} for t, a, b, why in ag.switches]
+            for v, ag in fleet.agents.items()
+        },
     }
     return MavlinkRunResult(
         scenario, rows, {v: a.summary() for v, a in fleet.agents.items()}, fleet.steps, extra=extra

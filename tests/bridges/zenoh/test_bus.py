@@ -143,3 +143,46 @@ def test_client_without_a_router_is_a_link_error():
         open_session(
             ZenohSettings(mode="client", connect=(f"tcp/127.0.0.1:{port}",), timeout_s=0.5)
         )
+
+
+def test_link_fault_spec_parsing_and_errors():
+    from bridges.zenoh.faults import LinkFault
+
+    f = LinkFault.parse("drop=0.5,delay=0.2,from=60,to=90,cut=10-20;40-45,seed=7")
+    assert (f.drop, f.delay_s, f.from_s, f.to_s, f.seed) == (0.5, 0.2, 60.0, 90.0, 7)
+    assert f.cuts == ((10.0, 20.0), (40.0, 45.0))
+    assert f.cut_at(15.0) and not f.cut_at(20.0) and f.active(60.0) and not f.active(90.0)
+    for bad, field in (("drop=2", "drop"), ("delay=-1", "delay"), ("cut=5-1", "cut"),
+                       ("loss=0.1", "--link-fault"), ("drop=x", "drop")):  # fmt: skip
+        with pytest.raises(InvalidValueError, match=field):
+            LinkFault.parse(bad)
+
+
+def test_faults_drop_delay_and_cut_received_states(pair):
+    """Faults apply by the states' fleet time: a seeded fraction dropped, delayed states
+    visible only once fleet time reaches stamp + delay, nothing during a cut."""
+    from bridges.zenoh.faults import LinkFault
+
+    a, b = pair
+    rx, tx = FleetBus(a, "f", ["lead"]), FleetBus(b, "f", ["lead"])
+    rx.subscribe_states()
+    sync(rx, tx)
+    fault = LinkFault(drop=0.5, delay_s=0.3, from_s=0.0, to_s=10.0, cuts=((10.0, 12.0),))
+    rx.inject("lead", fault)
+    for k in range(100):  # t = 0 .. 9.9 s: dropped or delayed
+        tx.publish_state(msg(seq=100 + k, t_s=k * 0.1))
+    assert rx.wait(lambda: rx.seen_tick.get("lead", -1) >= 99, WAIT_S)
+    rng = fault.rng()  # the same seeded draws, independently
+    kept = [k for k in range(100) if not rng.random() < 0.5]
+    assert rx.faulted["dropped"] == 100 - len(kept) and rx.faulted["delayed"] == len(kept)
+    # at fleet time 5.0 the newest visible is the newest kept one stamped <= 4.7
+    newest = max(k for k in kept if k * 0.1 <= 4.7 + 1e-9)
+    assert rx.visible("lead", 5.0)[0].t_s == pytest.approx(newest * 0.1)
+    for k in range(100, 200):  # t = 10 .. 19.9 s: cut until 12, then immediate
+        tx.publish_state(msg(seq=100 + k, t_s=k * 0.1))
+    assert rx.wait(lambda: rx.seen_tick.get("lead", -1) >= 199, WAIT_S)
+    assert rx.faulted["cut"] == 20
+    # after the window, states are immediate: at 19.95 the newest is the last one sent
+    assert rx.visible("lead", 19.95)[0].t_s == pytest.approx(19.9)
+    # and an old delayed one released late never replaces a newer one
+    assert rx.visible("lead", 100.0)[0].t_s == pytest.approx(19.9)
