@@ -20,8 +20,11 @@ vehicle has logged the previous one, and the agent steps its spawned SITL by δT
 independent of machine load; the distributed twin of ``simulate --via mavlink --clock
 stepped``).
 
-A run that ends early (Ctrl-C, SIGTERM, the monitor's stop, a lost leader, a dead link) leaves
-an external vehicle in its safe mode (``--safe-mode loiter|rtl``) and writes what was logged.
+A follower's leader link is supervised (:mod:`uavform.supervision`): C2 while it is good, the
+configured fallback (C3) when it degrades, the failsafe when the leader is lost, back with
+hysteresis.  A run that ends early (Ctrl-C, SIGTERM, the monitor's stop, a dead link to its
+own autopilot) leaves an external vehicle in its safe mode (``--safe-mode loiter|rtl``) and
+writes what was logged.
 """
 
 from __future__ import annotations
@@ -89,7 +92,8 @@ class AgentOptions:
     #: wall seconds to wait for the fleet clock (and, stepped, for each tick)
     start_timeout_s: float = 120.0
     tick_timeout_s: float = 20.0
-    #: fleet seconds without a state from the leader before the leader counts as lost
+    #: fleet seconds a real-time follower waits for its leader's first state (after that,
+    #: an old or missing state is the supervisor's business: uavform.supervision)
     leader_timeout_s: float = 2.0
     safe_mode: str = "loiter"
     startup_timeout_s: float = 30.0
