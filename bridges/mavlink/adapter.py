@@ -112,6 +112,7 @@ class MavlinkAutopilot:
         self._rejections: list[tuple[str, int]] = []
         self.granted_rates_hz: dict[str, float] = {}
         self.stream_count = 0
+        self._streaming = True
         self._state_listeners: list = []
         self.link.add_listener(self._on_message)
         self.link.on_async_rejection = self._note_async_rejection
@@ -377,8 +378,13 @@ class MavlinkAutopilot:
         with self._lock:
             self._rejections.append((p.name, p.result if p.result is not None else -1))
 
+    def pause_stream(self) -> None:
+        """Stop the periodic re-send of the set points: the caller sends every control
+        period itself (a stepped SITL, whose commands must not depend on wall time)."""
+        self._streaming = False
+
     def _on_tick(self, now_s: float) -> None:
         cmd = self._cmd
-        if cmd is not None and self._in_hold and self.link.link_alive:
+        if cmd is not None and self._in_hold and self._streaming and self.link.link_alive:
             self.stream_count += 1
             self._stream(cmd, now_s)

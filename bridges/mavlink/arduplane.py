@@ -209,8 +209,11 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
         )
 
     def _emit(self, cmd: HoldCommand, full: bool) -> None:
-        now = time.monotonic()
-        refresh = full or now - self._sent_at >= self.turn.refresh_s
+        # the refresh keeps GUIDED's 3 s target timeout, which runs on the vehicle's clock:
+        # measured in vehicle time where known (a time that went back also refreshes)
+        vt = self.decoder.vehicle_time_s
+        now = vt if vt is not None else time.monotonic()
+        refresh = full or not (0.0 <= now - self._sent_at < self.turn.refresh_s)
         eas = self.airspeed_command(cmd.speed_mps)
         if refresh or self._sent_speed is None or abs(eas - self._sent_speed) > 1e-3:
             self.change_speed(eas, wait=False)

@@ -121,6 +121,23 @@ class TelemetryDecoder:
         self.state: VehicleState | None = None
         self.vehicle_time_s: float | None = None
 
+    def restart(self) -> None:
+        """Forget every sample and the filtered rates (V̇, ω̇ start again from 0): for a
+        vehicle that was put back to a state by its simulator, whose next samples must not
+        be differenced against the ones before."""
+        self._pos = None
+        self._hdg_gpi = None
+        self._att = None
+        self._air = None
+        self._ground = None
+        self._prev = None
+        self._base = None
+        self._base_heading = None
+        self._speed_rate = 0.0
+        self._turn_accel = 0.0
+        self._last_t_v = None
+        self.state = None
+
     # -- dispatch --------------------------------------------------------------------
     def update(self, msg: object, local_s: float) -> VehicleState | None:
         """Consume one message received at local monotonic time ``local_s``; return the new

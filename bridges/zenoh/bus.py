@@ -35,6 +35,8 @@ from bridges.zenoh.payload import (
     state_key,
     vehicle_of_key,
 )
+from uavform.errors import InvalidValueError
+from uavform.types import FormationSetpoint
 
 
 class FleetBus:
@@ -125,13 +127,17 @@ class FleetBus:
 
     # -- publishing ---------------------------------------------------------------------
 
-    def _put(self, key: str, payload: bytes) -> None:
+    def _put(self, key: str, payload: bytes, newest_wins: bool = False) -> None:
+        """Publish ``payload`` on ``key``: states (``newest_wins``) may be dropped under
+        congestion — a newer one follows within a tick; logs, clock and formation messages
+        block instead (a monitor's barrier and a follower's adoption depend on each)."""
         pub = self._publishers.get(key)
         if pub is None:
             import zenoh
 
+            cc = zenoh.CongestionControl.DROP if newest_wins else zenoh.CongestionControl.BLOCK
             pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.DROP, express=True
+                key, congestion_control=cc, express=True
             )
         pub.put(payload)
 
@@ -141,7 +147,7 @@ class FleetBus:
         return n
 
     def publish_state(self, msg: StateMsg) -> None:
-        self._put(state_key(self.fleet, msg.vehicle), encode(msg))
+        self._put(state_key(self.fleet, msg.vehicle), encode(msg), newest_wins=True)
 
     def publish_log(self, msg: LogMsg) -> None:
         self._put(log_key(self.fleet, msg.vehicle), encode(msg))
@@ -260,9 +266,14 @@ class FleetBus:
     def _on_formation(self, sample: Any) -> None:
         try:
             msg = decode(sample.payload.to_bytes(), FormationMsg, self.fleet)
-            for f in msg.setpoints:
+            for f, sp in msg.setpoints.items():
                 if f not in self.vehicles:
                     raise PayloadError("vehicle", "setpoints", f, "a vehicle of the fleet")
+                try:
+                    FormationSetpoint(*sp)
+                except InvalidValueError as e:
+                    raise PayloadError("malformed", f"setpoints.{f}.{e.field}", e.value,
+                                       e.allowed) from None  # fmt: skip
         except PayloadError as e:
             self._reject(e.reason, f"formation: {e}")
             return

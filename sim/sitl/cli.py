@@ -301,8 +301,9 @@ def _wait_start_line(stop: threading.Event) -> bool:
 def _watch_stdin(stop: threading.Event, server: SitlServer) -> None:
     """--control-stdin: stop on a line 'stop' or when stdin closes (the parent is gone);
     'step DT SEQ' advances the vehicles by DT vehicle seconds on the stepped clock
-    (:meth:`SitlServer.step`; the barrier with SEQ answers over MAVLink).  A malformed
-    line is reported on stderr and ignored."""
+    (:meth:`SitlServer.step`; the barrier with SEQ answers over MAVLink); 'reset' puts them
+    back to their initial state (:meth:`SitlServer.reset_vehicles`).  A malformed line is
+    reported on stderr and ignored."""
     for line in sys.stdin:
         words = line.split()
         if not words:
@@ -310,6 +311,12 @@ def _watch_stdin(stop: threading.Event, server: SitlServer) -> None:
         word = words[0].lower()
         if word == "stop":
             break
+        if word == "reset" and len(words) == 1:
+            try:
+                server.reset_vehicles()
+            except NotImplementedError as e:
+                print(f"uavform sitl: stdin: reset: {e}", file=sys.stderr, flush=True)
+            continue
         if word == "step":
             try:
                 if len(words) != 3:
@@ -319,7 +326,7 @@ def _watch_stdin(stop: threading.Event, server: SitlServer) -> None:
             except (ValueError, InvalidValueError):
                 print(
                     f"uavform sitl: stdin: got {line.strip()!r}; allowed: 'step DT SEQ' "
-                    "(DT in [0, 60] s, SEQ an integer), 'stop'",
+                    "(DT in [0, 60] s, SEQ an integer), 'reset', 'stop'",
                     file=sys.stderr,
                     flush=True,
                 )

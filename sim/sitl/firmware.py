@@ -69,6 +69,10 @@ def command_long_as_int(command: int, p: tuple[float, ...]) -> Command:
 class Emulator:
     """Common autopilot state: clock, initialisation, arming, mode; subclasses fly."""
 
+    def reset_to_initial(self) -> None:
+        """Back to the configured initial state (firmwares that support it)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be reset")
+
     firmware: Firmware
     mode_enum: type[IntEnum]
 
@@ -286,9 +290,8 @@ class PlaneEmulator(Emulator):
             n, e, h, psi = init.north_m, init.east_m, init.alt_m, init.heading_rad
             if cfg.start_airborne_guided:
                 v = init.speed_mps
-        self.s: PlaneState = self.airframe.initial(
-            n, e, h, psi, v if cfg.start_airborne_guided else 0.0
-        )
+        self._initial_pose = (n, e, h, psi, v if cfg.start_airborne_guided else 0.0)
+        self.s: PlaneState = self.airframe.initial(*self._initial_pose)
         if not cfg.start_airborne_guided:
             self.s = replace(self.s, eas_mps=0.0, eas_demand_mps=0.0)
         self._reset_guided()
@@ -304,6 +307,11 @@ class PlaneEmulator(Emulator):
             self._enter_mode(PlaneMode.GUIDED)
 
     # -- GUIDED state (guided_state of ArduPlane) -------------------------------------
+    def reset_to_initial(self) -> None:
+        """Back to the configured initial state (trimmed, wings level), mode, arming and
+        targets kept: a stepped run starts exactly there after its bring-up."""
+        self.s = self.airframe.initial(*self._initial_pose)
+
     def _reset_guided(self) -> None:
         self.g_airspeed_target: float | None = None
         self.g_airspeed_now: float | None = None
@@ -563,6 +571,10 @@ class RoverEmulator(Emulator):
     """ArduRover: GUIDED velocity / turn-rate / heading targets (SET_POSITION_TARGET_LOCAL_NED,
     SET_ATTITUDE_TARGET) that lapse after 3 s; HOLD and MANUAL stop; RTL drives home."""
 
+    def reset_to_initial(self) -> None:
+        """Back to the configured initial state (mode, arming and targets kept)."""
+        self.x = self.prev_x = self._initial_x
+
     firmware = Firmware.ARDUROVER
     mode_enum = RoverMode
 
@@ -575,6 +587,7 @@ class RoverEmulator(Emulator):
             if cfg.start_airborne_guided:
                 v = init.speed_mps
         self.x = (n, e, psi, v, 0.0, 0.0, 0.0)
+        self._initial_x = self.x
         self.prev_x = self.x
         self.target: tuple[str, float, float, float] | None = None  # (kind, speed, value, t)
         self.speed_cmd = v

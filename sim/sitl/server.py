@@ -776,6 +776,19 @@ class SitlServer:
             self._wake_w.send(b"s")
         return done.wait(timeout_s)
 
+    def reset_vehicles(self) -> None:
+        """Every vehicle back to its configured initial state (kept: mode, arming, targets,
+        clock), every telemetry stream due at once: on the stepped clock, the next step
+        — a zero step too — sends the reset state.  A stepped run calls this after its
+        bring-up, so it starts exactly where the scenario says."""
+        with self._lock:
+            for v in self._vehicles:
+                v.emu.reset_to_initial()
+                # one physics step of clock (not of motion): the reset state gets a new
+                # time_boot_ms, so a client does not take it for the sample it already has
+                v.emu.t_s += v.cfg.physics_dt_s
+                v.next_due = dict.fromkeys(v.interval_s, v.emu.t_s)
+
     # -- loop ---------------------------------------------------------------------------
     def _run(self, ready: threading.Event) -> None:
         sel = selectors.DefaultSelector()

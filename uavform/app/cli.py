@@ -209,19 +209,23 @@ def _fleet_time(option: str, text: str) -> float:
     return x
 
 
-def _zenoh_settings(args: argparse.Namespace) -> Any:
+def _zenoh_settings(args: argparse.Namespace, table: dict[str, Any] | None = None) -> Any:
+    """The session settings: the config's ``[zenoh]`` table (``fleet`` aside), overridden
+    by the ``--zenoh-*`` options given."""
     from bridges.zenoh import ZenohSettings
 
-    kw: dict[str, Any] = {"mode": args.zenoh_mode}
+    merged = {k: v for k, v in (table or {}).items() if k != "fleet"}
+    if args.zenoh_mode is not None:
+        merged["mode"] = args.zenoh_mode
     if args.zenoh_connect:
-        kw["connect"] = tuple(args.zenoh_connect)
+        merged["connect"] = list(args.zenoh_connect)
     if args.zenoh_listen:
-        kw["listen"] = tuple(args.zenoh_listen)
-    elif args.zenoh_mode == "client":
-        kw["listen"] = ()  # a client only connects
+        merged["listen"] = list(args.zenoh_listen)
+    elif merged.get("mode") == "client" and "listen" not in merged:
+        merged["listen"] = []  # a client only connects
     if args.zenoh_config:
-        kw["config_file"] = args.zenoh_config
-    return ZenohSettings(**kw)
+        merged["config_file"] = args.zenoh_config
+    return ZenohSettings.from_dict(merged)
 
 
 def _add_zenoh_arguments(
@@ -229,7 +233,10 @@ def _add_zenoh_arguments(
 ) -> None:
     z = p.add_argument_group("Zenoh (docs/zenoh.md)")
     if mode:
-        z.add_argument("--zenoh-mode", default="peer", choices=("peer", "client", "router"))
+        z.add_argument(
+            "--zenoh-mode", default=None, choices=("peer", "client", "router"),
+            help="default: the config's [zenoh] mode, else peer",
+        )  # fmt: skip
     z.add_argument(
         "--zenoh-connect", action="append", metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)",
@@ -254,15 +261,17 @@ def _cmd_agent(args: argparse.Namespace) -> int:
 
     if args.control_stdin:
         watch_stdin_then_terminate()
-    scenario = config.load(config.resolve(args.config), args.set or ())
+    path = config.resolve(args.config)
+    scenario = config.load(path, args.set or ())
+    table = config.zenoh_table(path, args.set or ())
     try:
         epoch = None if args.epoch is None else float(args.epoch)
     except ValueError:
         raise InvalidValueError("--epoch", args.epoch, "UTC seconds") from None
     options = AgentOptions(
         vehicle=args.vehicle,
-        fleet=args.fleet or fleet_name(scenario),
-        zenoh=_zenoh_settings(args),
+        fleet=args.fleet or table.get("fleet") or fleet_name(scenario),
+        zenoh=_zenoh_settings(args, table),
         speedup=_speedup(args.speedup),
         realistic=not args.ideal,
         home=parse_home(args.home),
@@ -315,6 +324,31 @@ def _fly_faults(args: argparse.Namespace) -> tuple[tuple[str, str, str], ...]:
     return tuple(out)
 
 
+def _formation_change(spec: str) -> tuple[float, dict[str, tuple[float, float, float]]]:
+    """``T:VEHICLE=RANGE,BEARING[,ALT_OFFSET][;VEHICLE=...]`` (fleet s; m, rad, m)."""
+    from uavform.types import FormationSetpoint
+
+    allowed = "T:VEHICLE=RANGE_M,BEARING_RAD[,ALT_OFFSET_M][;VEHICLE=...]"
+    t_text, sep, rest = spec.partition(":")
+    if not sep:
+        raise InvalidValueError("--formation-change", spec, allowed)
+    t = _fleet_time("--formation-change", t_text)
+    out: dict[str, tuple[float, float, float]] = {}
+    for item in filter(None, rest.split(";")):
+        vid, eq, nums = item.partition("=")
+        try:
+            xs = [float(x) for x in nums.split(",")]
+        except ValueError:
+            xs = []
+        if not eq or len(xs) not in (2, 3):
+            raise InvalidValueError("--formation-change", item, allowed)
+        sp = FormationSetpoint(*xs)  # checked: η in [π/2, 3π/2], l > 0
+        out[vid.strip()] = (sp.range_m, sp.bearing_rad, sp.alt_offset_m)
+    if not out:
+        raise InvalidValueError("--formation-change", spec, allowed)
+    return t, out
+
+
 def _cmd_fly(args: argparse.Namespace) -> int:
     """``fly CONFIG``: the fleet as one agent process per vehicle over Zenoh."""
     from uavform.app import config
@@ -333,6 +367,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         router=args.zenoh_router,
         faults=_fly_faults(args),
         keep_going=args.keep_going,
+        formation_changes=tuple(_formation_change(x) for x in args.formation_change or ()),
     )
     from uavform.app.zenoh_agent import check_agent_run
 
@@ -519,6 +554,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="SIGKILL VEHICLE's agent at fleet time T")  # fmt: skip
     fl.add_argument("--kill-sitl", action="append", metavar="VEHICLE@T",
                     help="SIGKILL VEHICLE's SITL at fleet time T")  # fmt: skip
+    f.add_argument(
+        "--formation-change", action="append", metavar="T:VEHICLE=L,ETA[,DH]",
+        help="new set points adopted at fleet time T, published on uavform/<fleet>/formation",
+    )  # fmt: skip
     f.add_argument("--keep-going", action="store_true",
                    help="a dead agent does not end the fleet (the others fly on)")  # fmt: skip
     f.add_argument(

@@ -154,7 +154,7 @@ _FOLLOWER_KEYS = {
     "leader", "follower", "setpoint", "controller", "setpoint_changes", "fallback", "supervision"
 }  # fmt: skip
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
-_TOP_KEYS = {"scenario", "vehicles", "formation"}
+_TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh"}
 #: a run's log is held in memory (~1 kB a row): refused beyond this many rows
 MAX_LOG_ROWS = 2_000_000
 MAX_SUBSTEPS = 1000
@@ -434,6 +434,20 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
         parts, value = parse_override(text)
         apply_override(data, parts, value)
     return scenario_from_dict(data)
+
+
+def zenoh_table(path: str | Path, overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """The scenario file's ``[zenoh]`` table (``{}`` if none): the fleet name (``fleet``)
+    and the session settings of ``bridges.zenoh.ZenohSettings`` (validated there — the core
+    Scenario knows nothing of transports)."""
+    data = load_dict(path)
+    for text in overrides:
+        parts, value = parse_override(text)
+        apply_override(data, parts, value)
+    table = data.get("zenoh", {})
+    if not isinstance(table, Mapping):
+        raise ConfigError("zenoh", table, "a [zenoh] table")
+    return dict(table)
 
 
 def bundled() -> dict[str, Path]:

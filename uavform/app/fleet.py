@@ -26,7 +26,7 @@ from uavform.autopilot import HoldingAutopilot
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
 from uavform.supervision import LinkSample
-from uavform.types import HoldCommand, Saturation, VehicleState
+from uavform.types import FormationSetpoint, HoldCommand, Saturation, VehicleState
 
 Row = tuple[Any, ...]
 
@@ -117,6 +117,10 @@ def run_fleet(
     report_every = max(1, n_steps // 200)
     #: a clock that sees links (Zenoh) reports each leader link's quality: supervision
     link_of: Callable[[str], LinkSample | None] | None = getattr(clock, "link", None)
+    #: a clock that carries formation messages (Zenoh) may override set points (§7.3.1)
+    setpoint_of: Callable[[str, float], FormationSetpoint | None] | None = getattr(
+        clock, "setpoint", None
+    )
     k = 0
     while k <= n_steps:
         k = clock.begin(k)
@@ -158,6 +162,8 @@ def run_fleet(
             lst = clock.observe(agent.leader, agent.leader in scripted)
             spec = agent.spec
             sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
+            if setpoint_of is not None:
+                sp = setpoint_of(vid, t) or sp
             if agent.due(k):
                 link = link_of(agent.leader) if link_of is not None else None
                 cmd, _ = agent.update(t, st, lst, sp, board, link)

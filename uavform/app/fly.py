@@ -29,7 +29,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridges.zenoh import ClockMsg, FleetBus, LogMsg, ZenohSettings, free_tcp_port, open_session
+from bridges.zenoh import (
+    ClockMsg,
+    FleetBus,
+    FormationMsg,
+    LogMsg,
+    ZenohSettings,
+    free_tcp_port,
+    open_session,
+)
 from bridges.zenoh.payload import SCHEMA_VERSION, check_name
 from uavform.app.agent import LOG_COLUMNS, FollowerSummary
 from uavform.app.mavlink_run import CLOCKS, MavlinkRunResult, effective_scenario
@@ -61,6 +69,9 @@ class FlyOptions:
     faults: tuple[tuple[str, str, str], ...] = ()
     #: a dead agent does not end the fleet
     keep_going: bool = False
+    #: (effective fleet time, {follower: (range_m, bearing_rad, alt_offset_m)}) published
+    #: on uavform/<fleet>/formation before the start (runtime reconfiguration, §7.3.1)
+    formation_changes: tuple[tuple[float, dict[str, tuple[float, float, float]]], ...] = ()
     extra_agent_args: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -195,8 +206,11 @@ def agent_argv(
         f"--clock={options.clock}", f"--out={out_dir}", "--control-stdin", "--quiet",
         "--ideal" if not options.realistic else "--realistic",
     ]  # fmt: skip
+    # the fly's own network, whatever the config's [zenoh] table says for real flights
     if options.router is not None:
         argv.append("--zenoh-mode=client")
+    else:
+        argv += ["--zenoh-mode=peer", "--zenoh-listen=tcp/127.0.0.1:0"]
     if options.home is not None:
         argv.append(f"--home={options.home}")
     for s in options.overrides:
@@ -234,6 +248,13 @@ def run_fly(
     for vid, opt, _ in options.faults:
         if vid not in ids:
             raise InvalidValueError(opt, vid, "a vehicle of the fleet: " + ", ".join(ids))
+    followers = {f.follower for f in scenario.followers}
+    for _, sps in options.formation_changes:
+        for vid in sps:
+            if vid not in followers:
+                raise InvalidValueError(
+                    "--formation-change", vid, "a follower: " + ", ".join(sorted(followers))
+                )
     if options.router is not None:
         endpoint = options.router
         settings = ZenohSettings(mode="client", connect=(endpoint,), listen=())
@@ -288,6 +309,8 @@ def run_fly(
                     f"agents {', '.join(missing)} not alive on Zenoh within "
                     f"{options.startup_timeout_s:g} s"
                 )
+        for i, (t_eff, sps) in enumerate(options.formation_changes):
+            bus.publish_formation(FormationMsg(SCHEMA_VERSION, fleet, i, t_eff, sps))
         stepped = options.clock == "stepped"
         # real time: the epoch a little ahead, so every agent sees the clock before tick 0
         epoch = time.time() + (0.0 if stepped else 0.5)

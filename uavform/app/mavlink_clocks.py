@@ -217,6 +217,9 @@ class SteppedSitlClock(_PacedClock):
             if lv.process is None:
                 raise LinkError(f"vehicle {vid}: the stepped clock needs a spawned SITL")
             lv.adapter.link.add_listener(self._listener(vid))
+            # the loop sends every tick; a wall-clock re-send would land in a step at a
+            # moment that depends on the machine's load
+            lv.adapter.pause_stream()
 
     def _listener(self, vid: str):
         def on_message(msg: Any, _local_s: float) -> None:  # reader thread
@@ -232,14 +235,23 @@ class SteppedSitlClock(_PacedClock):
             got = self._barrier.get(vid)
         return got is not None and got[0] >= seq
 
-    def hold(self) -> None:
+    def hold(self, reset: bool = False) -> None:
         """Put every SITL on the stepped clock now (a zero step): their vehicles wait for
-        the first tick where they are instead of flying on.  Repeated while the loop waits
-        to start, it keeps the links alive (each barrier counts as heard from)."""
+        the first tick instead of flying on; ``reset``: back at their initial states (the
+        bring-up flew them freely for a while) — the run then starts exactly where the
+        scenario says.  Repeated while the loop waits to start, it keeps the links alive
+        (each barrier counts as heard from)."""
+        if reset:
+            self.hold()  # on the stepped clock first: nothing moves after the reset
         self._seq += 1
         seq = self._seq
         for lv in self.vehicles.values():
             assert lv.process is not None
+            if reset:
+                lv.process.reset()
+                # nothing is in flight (the barrier above came after every sample): the
+                # decoder starts afresh, so V̇, ω̇ are not differenced across the reset
+                lv.adapter.decoder.restart()
             lv.process.step(0.0, seq)
         for vid, lv in self.vehicles.items():
             if not lv.adapter.link.wait_until(lambda v=vid: self._reached(v, seq), STEP_TIMEOUT_S):

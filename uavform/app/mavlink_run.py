@@ -325,11 +325,12 @@ def run_mavlink(
                 f"control period {dt:g} s, {options.clock} clock"
             )
             n_steps = round(scenario.duration_s / dt)
-            clock: RealTimeClock | SteppedSitlClock = (
-                SteppedSitlClock(vehicles, dt, speedup)
-                if options.clock == "stepped"
-                else RealTimeClock(vehicles, dt, speedup, n_steps)
-            )
+            clock: RealTimeClock | SteppedSitlClock
+            if options.clock == "stepped":
+                clock = SteppedSitlClock(vehicles, dt, speedup)
+                clock.hold(reset=True)  # start exactly at the scenario's initial states
+            else:
+                clock = RealTimeClock(vehicles, dt, speedup, n_steps)
             fleet = run_fleet(
                 scenario, {vid: lv.adapter for vid, lv in vehicles.items()}, clock,
                 rows.append, progress, record,

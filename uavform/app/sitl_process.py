@@ -100,6 +100,11 @@ class SitlProcess:
         ``seq`` answers over MAVLink, :data:`sim.sitl.server.LOCKSTEP_NAME`)."""
         self.say(f"step {dt_s!r} {seq}")
 
+    def reset(self) -> None:
+        """Put the child's vehicles back to their initial state (stepped clock: the next
+        step sends it)."""
+        self.say("reset")
+
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """Ask it to stop (``stop``, then EOF), then SIGTERM, then SIGKILL; reap it."""
         if self.proc.poll() is None:

@@ -64,7 +64,7 @@ from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario
 from uavform.supervision import LinkSample
-from uavform.types import VehicleKind, VehicleState
+from uavform.types import FormationSetpoint, VehicleKind, VehicleState
 
 SAFE_MODES = ("loiter", "rtl", "none")
 
@@ -295,6 +295,15 @@ class ZenohAgentClock:
             self.board.plans[lid] = (p.start_t_s, p.dt_s, p.inputs)
         return extrapolate(msg.vehicle_state(), min(max(age, 0.0), MAX_EXTRAPOLATION_S), t)
 
+    def setpoint(self, vid: str, t_s: float) -> FormationSetpoint | None:
+        """The set point of the newest formation message in force at ``t_s`` that names
+        ``vid`` (adopted at its stated time, §7.3.1), else None (the config's)."""
+        for msg in reversed(self.bus.formations):
+            if msg.effective_t_s <= t_s + 1e-9 and vid in msg.setpoints:
+                rng, brg, alt = msg.setpoints[vid]
+                return FormationSetpoint(rng, brg, alt)
+        return None
+
     def link(self, vid: str) -> LinkSample | None:
         """The leader link's quality at this tick (the fleet loop's supervision input)."""
         return self.link_sample if vid == self.leader else None
@@ -392,6 +401,7 @@ def run_agent(
     lv: LinkedVehicle | None = None
     session = bus = None
     finished = False
+    cpu_loop = 0.0
     try:
         with sigterm_as_interrupt():
             session = open_session(options.zenoh)
@@ -400,6 +410,7 @@ def run_agent(
             if leader is not None:
                 bus.subscribe_states([leader])
                 bus.subscribe_presence()
+                bus.subscribe_formation()
                 if options.link_fault is not None:
                     bus.inject(leader, options.link_fault)
             lv = _connect_vehicle(scenario, options, say)
@@ -407,7 +418,7 @@ def run_agent(
             inner: RealTimeClock | SteppedSitlClock
             if options.clock == "stepped":
                 inner = SteppedSitlClock(linked, dt, options.speedup)
-                inner.hold()
+                inner.hold(reset=True)  # exactly at the scenario's initial state
             else:
                 inner = RealTimeClock(linked, dt, options.speedup, round(scenario.duration_s / dt))
             scripted = {v.id: v.schedule for v in scenario.vehicles
@@ -425,9 +436,11 @@ def run_agent(
                 bus.publish_log(LogMsg(SCHEMA_VERSION, options.fleet, vid, next(seq), tick,
                                        wire_row(row)))  # fmt: skip
 
+            cpu0 = time.process_time()
             fleet = run_fleet(
                 scenario, {vid: lv.adapter}, clock, sink, progress, record, own={vid}, board=board
             )
+            cpu_loop = time.process_time() - cpu0
             finished = True
     finally:
         if lv is not None:
@@ -453,8 +466,9 @@ def run_agent(
         "plant": "realistic" if options.realistic else "ideal",
         "control_period_note": period_note,
         "loop": clock.stats(scenario.duration_s),
-        #: this process's CPU seconds (its SITL child not included)
+        #: this process's CPU seconds, all and in the fleet loop (its SITL not included)
         "cpu_s": round(time.process_time(), 3),
+        "cpu_loop_s": round(cpu_loop, 3),
         "zenoh": bus.stats() if bus is not None else {},
         "links": {vid: lv.link_stats(scenario.duration_s)},
         "supervision": {

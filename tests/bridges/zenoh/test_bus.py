@@ -27,7 +27,7 @@ def pair():
 
 def msg(vehicle="lead", seq=1, t_s=0.1, fleet="f", **kw) -> StateMsg:
     fields = dict(
-        schema=SCHEMA_VERSION, fleet=fleet, vehicle=vehicle, seq=seq, tick=int(t_s * 10),
+        schema=SCHEMA_VERSION, fleet=fleet, vehicle=vehicle, seq=seq, tick=round(t_s * 10),
         t_s=t_s, north_m=1.0, east_m=2.0, alt_m=3.0, lat_deg=0.0, lon_deg=0.0,
         alt_amsl_m=3.0, heading_rad=0.5, speed_mps=17.5, turn_rate_rad_s=0.1,
         climb_rate_mps=0.0,
@@ -169,9 +169,19 @@ def test_faults_drop_delay_and_cut_received_states(pair):
     sync(rx, tx)
     fault = LinkFault(drop=0.5, delay_s=0.3, from_s=0.0, to_s=10.0, cuts=((10.0, 12.0),))
     rx.inject("lead", fault)
+
+    def send(k: int) -> None:
+        """Publish state k and wait until it was received (states may be dropped under
+        congestion by design: re-sent until seen; a duplicate is a counted replay)."""
+        m = msg(seq=100 + k, t_s=k * 0.1, tick=k)
+        for _ in range(20):
+            tx.publish_state(m)
+            if rx.wait(lambda: rx.seen_tick.get("lead", -1) >= k, 1.0):
+                return
+        raise AssertionError(f"state {k} never arrived")
+
     for k in range(100):  # t = 0 .. 9.9 s: dropped or delayed
-        tx.publish_state(msg(seq=100 + k, t_s=k * 0.1))
-    assert rx.wait(lambda: rx.seen_tick.get("lead", -1) >= 99, WAIT_S)
+        send(k)
     rng = fault.rng()  # the same seeded draws, independently
     kept = [k for k in range(100) if not rng.random() < 0.5]
     assert rx.faulted["dropped"] == 100 - len(kept) and rx.faulted["delayed"] == len(kept)
@@ -179,10 +189,31 @@ def test_faults_drop_delay_and_cut_received_states(pair):
     newest = max(k for k in kept if k * 0.1 <= 4.7 + 1e-9)
     assert rx.visible("lead", 5.0)[0].t_s == pytest.approx(newest * 0.1)
     for k in range(100, 200):  # t = 10 .. 19.9 s: cut until 12, then immediate
-        tx.publish_state(msg(seq=100 + k, t_s=k * 0.1))
-    assert rx.wait(lambda: rx.seen_tick.get("lead", -1) >= 199, WAIT_S)
+        send(k)
     assert rx.faulted["cut"] == 20
     # after the window, states are immediate: at 19.95 the newest is the last one sent
     assert rx.visible("lead", 19.95)[0].t_s == pytest.approx(19.9)
     # and an old delayed one released late never replaces a newer one
     assert rx.visible("lead", 100.0)[0].t_s == pytest.approx(19.9)
+
+
+def test_formation_messages_validated_on_receipt(pair):
+    from bridges.zenoh.payload import FormationMsg, formation_key
+
+    a, b = pair
+    rx, tx = FleetBus(a, "f", ["lead", "wing"]), FleetBus(b, "f", ["lead", "wing"])
+    rx.subscribe_formation()
+    rx.subscribe_states()
+    sync(rx, tx)  # the session pair is up (both subscriptions were declared before)
+    b.put(
+        formation_key("f"),
+        encode(FormationMsg(SCHEMA_VERSION, "f", 1, 5.0, {"wing": (60.0, 0.5, 0.0)})),
+    )  # ahead
+    b.put(
+        formation_key("f"),
+        encode(FormationMsg(SCHEMA_VERSION, "f", 2, 5.0, {"ghost": (60.0, 3.5, 0.0)})),
+    )
+    tx.publish_formation(FormationMsg(SCHEMA_VERSION, "f", 3, 5.0, {"wing": (60.0, 3.5, 0.0)}))
+    assert rx.wait(lambda: len(rx.formations) == 1 and sum(rx.rejected.values()) == 2, WAIT_S)
+    assert rx.rejected == {"malformed": 1, "vehicle": 1}
+    assert "bearing_rad" in rx.last_rejection or "setpoints" in rx.last_rejection
