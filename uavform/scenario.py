@@ -110,6 +110,9 @@ class FollowerSpec:
     fallback: ControllerSpec | None = None
     #: link supervision thresholds (None: the defaults where a link is supervised)
     supervision: SupervisorSettings | None = None
+    #: when its (scripted) leader is lost, this follower flies the leader's schedule in its
+    #: place: it takes over as the root of the orphaned subtree (its own followers)
+    successor: bool = False
 
 
 @dataclass(frozen=True)

@@ -315,3 +315,28 @@ def test_bad_formation_change_and_fault_options_exit_2(capsys):
     ):
         assert main(["fly", "fleet/c2_pair", "--quiet", *args]) == 2, args
         assert field in capsys.readouterr().err, args
+
+
+def test_successor_flies_the_lost_leaders_schedule(tmp_path):
+    """The leader's agent is killed at 20 s; the wing, configured as its successor, flies
+    the leader's schedule in its place (the 0.1 rad/s turn at 30-45 s) instead of holding."""
+    out = tmp_path / "fly"
+    rc = main(["fly", "fleet/c2_pair", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--set", "scenario.duration_s=50", "--set", "formation.wing.successor=true",
+               "--kill-agent", "leader@20", "--keep-going",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["followers"]["wing"]["events"]["successor"] == 1
+    rows = _wing_rows(out)
+    turn = [r for r in rows if 30.0 <= float(r["t_s"]) < 45.0]
+    after = [r for r in rows if 45.0 <= float(r["t_s"])]
+    assert all(float(r["cmd_turn_rate_rad_s"]) == pytest.approx(0.1) for r in turn)
+    assert all(float(r["cmd_speed_mps"]) == pytest.approx(17.5) for r in turn + after)
+    assert all(float(r["cmd_turn_rate_rad_s"]) == 0.0 for r in after)
+
+
+def test_successor_only_for_a_root_leaders_follower(capsys):
+    assert main(["simulate", "fleet/uav_chain5", "--set", "formation.w2.successor=true",
+                 "--quiet"]) == 2  # fmt: skip
+    assert "formation.w2.successor" in capsys.readouterr().err

@@ -159,6 +159,7 @@ class FollowerAgent:
         "last",
         "leader",
         "leader_kind",
+        "leader_schedule",
         "link_mode",
         "memory",
         "name",
@@ -174,7 +175,12 @@ class FollowerAgent:
     )
 
     def __init__(
-        self, spec: FollowerSpec, dt_s: float, limits: VehicleLimits, own: VehicleState
+        self,
+        spec: FollowerSpec,
+        dt_s: float,
+        limits: VehicleLimits,
+        own: VehicleState,
+        leader_schedule: tuple[ScheduleSegment, ...] = (),
     ) -> None:
         self.spec = spec
         self.vid = spec.follower
@@ -197,6 +203,8 @@ class FollowerAgent:
             getattr(self.fallback, "setpoint_input", None),
         )
         self.sup_settings = spec.supervision or SupervisorSettings()
+        #: a successor flies this (its lost root's schedule) instead of the failsafe
+        self.leader_schedule = leader_schedule if spec.successor else ()
         self.sup_memory = SupervisorMemory()
         self.link_mode = LinkMode.PRIMARY
         #: (t_s, from mode, to mode, reason) of every switch
@@ -255,7 +263,7 @@ class FollowerAgent:
                 lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)
         mode = self.link_mode
         if mode is LinkMode.LOST:
-            return self._failsafe(st_ctrl)
+            return self._failsafe(t, st_ctrl)
         res = self._law(
             self.controller, self.memory, (self.leader_kind, self.setpoint_kind),
             t, t_ctrl, st_ctrl, lst, sp, board,
@@ -317,14 +325,23 @@ class FollowerAgent:
         ev = self.stats["events"]
         name = f"link_{mode.value}"
         ev[name] = ev.get(name, 0) + 1
+        if mode is LinkMode.LOST and self.leader_schedule:
+            ev["successor"] = ev.get("successor", 0) + 1  # flies the lost root's schedule
 
-    def _failsafe(self, st: VehicleState) -> tuple[HoldCommand, ControllerStep]:
-        """Leader lost: keep the last speed and altitude, hold the heading (turn rate 0)."""
+    def _failsafe(self, t: float, st: VehicleState) -> tuple[HoldCommand, ControllerStep]:
+        """Leader lost: keep the last speed and altitude, hold the heading (turn rate 0) —
+        or, a successor, fly the lost root's schedule in its place."""
         last = self.last[0] if self.last is not None else None
         speed = last.speed_mps if last is not None else st.speed_mps
         alt = last.alt_m if last is not None else st.alt_m
-        cmd, sat = self.hold.limits.clamp(HoldCommand(speed, 0.0, alt))
-        res = ControllerStep(ExtendedInput(0.0, 0.0), None, frozenset(), {"failsafe": 1.0})
+        turn = 0.0
+        seg = segment_at(self.leader_schedule, t) if self.leader_schedule else None
+        if seg is not None:
+            speed, turn = seg.speed_mps, seg.turn_rate_rad_s
+            alt = seg.alt_m + self.spec.setpoint.alt_offset_m if seg.alt_m is not None else alt
+        cmd, sat = self.hold.limits.clamp(HoldCommand(speed, turn, alt))
+        info = {"failsafe": 1.0, "successor": float(seg is not None)}
+        res = ControllerStep(ExtendedInput(0.0, 0.0), None, frozenset(), info)
         return self._done(cmd, res, sat.speed or sat.turn_rate)
 
     def _done(

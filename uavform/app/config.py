@@ -151,7 +151,8 @@ _KIND_FIRMWARES = {
     VehicleKind.UNICYCLE: ("ardurover", "arducopter", "px4"),
 }
 _FOLLOWER_KEYS = {
-    "leader", "follower", "setpoint", "controller", "setpoint_changes", "fallback", "supervision"
+    "leader", "follower", "setpoint", "controller", "setpoint_changes", "fallback", "supervision",
+    "successor",
 }  # fmt: skip
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
 _TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh"}
@@ -332,10 +333,21 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
             if "supervision" in f
             else None
         )
+        successor = _convert(bool, f.get("successor", False), f"{path}.successor")
         primary = ControllerSpec(ctype, settings, period, hold)
         followers.append(
-            FollowerSpec(leader, follower, sp, primary, tuple(changes), fallback, supervision)
+            FollowerSpec(
+                leader, follower, sp, primary, tuple(changes), fallback, supervision, successor
+            )
         )
+    follower_ids = {f.follower for f in followers}
+    for f in followers:
+        if f.successor and f.leader in follower_ids:
+            raise ConfigError(
+                f"formation.{f.follower}.successor",
+                True,
+                "only for a follower of a scripted (root) vehicle: it flies that schedule",
+            )
     try:
         return Scenario(
             name,

@@ -130,7 +130,9 @@ def run_fleet(
             for vid, f in follower_specs.items():
                 if vid not in initial:
                     continue
-                agents[vid] = FollowerAgent(f, dt, limits[vid], initial[vid])
+                agents[vid] = FollowerAgent(
+                    f, dt, limits[vid], initial[vid], scripted.get(f.leader, ())
+                )
             fleet.initial_states.update(initial)
         for vid in order:
             veh = vehicles[vid]
