@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import importlib.resources
 import math
 import tomllib
 import types
@@ -35,7 +36,9 @@ from uavform.scenario import (
 from uavform.supervision import SupervisorSettings
 from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
 
-CONFIG_ROOT = Path(__file__).resolve().parents[2] / "configs"
+#: the bundled scenarios: package data of ``uavform`` (in a checkout, uavform/configs is a
+#: symlink to the top-level configs/; a wheel holds the files themselves)
+CONFIG_ROOT = Path(str(importlib.resources.files("uavform") / "configs"))
 
 # ------------------------------------------------------------------------------------------
 # generic dataclass construction
