@@ -330,7 +330,7 @@ def test_successor_flies_the_lost_leaders_schedule(tmp_path):
     assert s["followers"]["wing"]["events"]["successor"] == 1
     rows = _wing_rows(out)
     turn = [r for r in rows if 30.0 <= float(r["t_s"]) < 45.0]
-    after = [r for r in rows if 45.0 <= float(r["t_s"])]
+    after = [r for r in rows if float(r["t_s"]) >= 45.0]
     assert all(float(r["cmd_turn_rate_rad_s"]) == pytest.approx(0.1) for r in turn)
     assert all(float(r["cmd_speed_mps"]) == pytest.approx(17.5) for r in turn + after)
     assert all(float(r["cmd_turn_rate_rad_s"]) == 0.0 for r in after)
