@@ -452,3 +452,59 @@ def test_c3_unicycles_reversing_over_mavlink_like_lockstep(tmp_path):
     assert max(d_l) < 5.0 and max(d_b) < 0.1, (max(d_l), max(d_b))
     worst = max(range(len(rows)), key=lambda i: d_b[i])
     print("C3 rovers: max |Δe_l|", max(d_l), "max |Δe_η|", max(d_b), "at", rows[worst]["t_s"])
+
+
+@pytest.mark.mavlink
+def test_external_vehicle_left_in_loiter_when_the_run_is_cut_short():
+    """Issue 10 defect 6: an external follower was left armed in GUIDED with its last set
+    points when the run aborted; now it is switched to the safe mode (LOITER)."""
+    sitl = pytest.importorskip("sim.sitl")
+    from uavform.app.mavlink_run import DEFAULT_HOME
+
+    cfg = sitl.SitlConfig(
+        model="holding", firmware=sitl.Firmware.ARDUPLANE, home=sitl.GeoPoint(*DEFAULT_HOME),
+        port=0, speedup=10.0, prearm_s=0.0, realistic=False, start_airborne_guided=True,
+        initial=sitl.InitialState(150.0, 20.0, 900.0, math.pi, 20.0),
+    )  # fmt: skip
+    with sitl.SitlServer([cfg]) as srv:
+        h = srv.vehicles[0]
+        sc = config.load(
+            config.resolve("ch4_c2_turns"),
+            ["scenario.duration_s=30", "scenario.control_period_s=0.1",
+             f'vehicles.wing.mavlink={{url = "udpout:127.0.0.1:{h.port}", '
+             'firmware = "arduplane"}'],
+        )  # fmt: skip
+
+        def progress(fraction: float) -> None:
+            if fraction >= 0.1:
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            run_mavlink(sc, MavlinkRunOptions(speedup=10.0, realistic=False), progress)
+        assert srv.wait_for(lambda: h.mode == sitl.PlaneMode.LOITER, 10.0), h.mode
+        assert h.armed and h.flying  # flying on by itself, not disarmed mid-air
+
+
+def test_heartbeat_timeout_is_vehicle_time_with_a_wall_floor():
+    from uavform.app.mavlink_run import heartbeat_timeout_s
+
+    assert heartbeat_timeout_s(1.0) == 3.0  # 3 missed 1 Hz heartbeats
+    assert heartbeat_timeout_s(0.5) == 6.0
+    assert heartbeat_timeout_s(10.0) == 1.0  # 10 s of vehicle time, not 30
+    assert heartbeat_timeout_s(3.0) == 1.0
+
+
+@pytest.mark.mavlink
+def test_a_stopped_sitl_child_shuts_down_cleanly():
+    """A SIGSTOPped child (Ctrl-Z, a debugger) is continued and exits on 'stop' instead of
+    being waited for and then killed (was: 8 s more and a SIGTERM)."""
+    from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
+
+    sc = config.load(config.resolve("ch4_c2_turns"))
+    p = SitlProcess("wing", sitl_argv(sc.vehicle("wing"), free_udp_port(), 2,
+                                      (-35.36, 149.16, 584.0), 1.0, True))  # fmt: skip
+    import time as _time
+
+    p.read_line("uavform sitl: ready", _time.monotonic() + 30.0)
+    p.proc.send_signal(signal.SIGSTOP)
+    assert p.stop() == 0  # a clean exit, not -SIGTERM / -SIGKILL

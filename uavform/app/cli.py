@@ -86,6 +86,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         ("--speedup", args.speedup is not None),
         ("--home", args.home is not None),
         ("--clock", args.clock is not None),
+        ("--safe-mode", args.safe_mode is not None),
         ("--ideal" if args.ideal else "--realistic", args.ideal is not None),
     ):
         if given:
@@ -161,6 +162,7 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
         realistic=not args.ideal,
         home=parse_home(args.home),
         clock=args.clock or "realtime",
+        safe_mode=args.safe_mode or "loiter",
     )
     out = OutputDir(args.out if args.out is not None else Path("runs") / f"{scenario.name}-mavlink")
     progress = Progress(f"simulate {scenario.name} via mavlink", enabled=not args.quiet)
@@ -504,6 +506,10 @@ def build_parser() -> argparse.ArgumentParser:
         "spawned SITLs advance by δT per tick once the commands are sent (results "
         "independent of machine load)",
     )
+    m.add_argument(
+        "--safe-mode", default=None, choices=("loiter", "rtl", "none"),
+        help="mode an external vehicle is left in when the run ends early (default loiter)",
+    )  # fmt: skip
     s.set_defaults(func=_cmd_simulate)
 
     try:

@@ -64,6 +64,18 @@ IDEAL_HEADING_LEAD_RAD = 1.5
 #: the realistic SITL's airframe turn gain and EAS→TAS (sim.sitl.PlantParams defaults)
 REALISTIC_TURN_GAIN = 0.75
 CLOCKS = ("realtime", "stepped")
+#: a vehicle is lost after this much *vehicle* time without a HEARTBEAT (ArduPilot sends
+#: 1 Hz of vehicle time: three missed) ...
+HEARTBEAT_TIMEOUT_VEHICLE_S = 3.0
+#: ... but never sooner than this in wall time (a loaded machine delays the reader)
+MIN_HEARTBEAT_TIMEOUT_WALL_S = 1.0
+SAFE_MODES = ("loiter", "rtl", "none")
+
+
+def heartbeat_timeout_s(speedup: float) -> float:
+    """The link's heartbeat timeout in wall seconds for a vehicle running at ``speedup``
+    (was 3 s of wall time: 30 s of vehicle time at speed-up 10)."""
+    return max(HEARTBEAT_TIMEOUT_VEHICLE_S / speedup, MIN_HEARTBEAT_TIMEOUT_WALL_S)
 
 
 # ------------------------------------------------------------------------------------------
@@ -135,7 +147,12 @@ def make_adapter(
     # the 3 s GUIDED timeout runs on the vehicle clock: stream well inside it
     stream_hz = min(100.0, max(10.0, 3.0 * speedup))
     cfg = AdapterConfig(
-        LinkConfig(url, target_system=sysid, signing_key_file=signing_key_file),
+        LinkConfig(
+            url,
+            target_system=sysid,
+            signing_key_file=signing_key_file,
+            heartbeat_timeout_s=heartbeat_timeout_s(speedup),
+        ),
         home,
         limits=v.limits,
         telemetry=telemetry,
@@ -217,12 +234,16 @@ class MavlinkRunOptions:
     bring_up_timeout_s: float = 120.0
     #: "realtime" or "stepped" (spawned SITLs only; :mod:`uavform.app.mavlink_clocks`)
     clock: str = "realtime"
+    #: the mode an external vehicle is left in when the run ends early
+    safe_mode: str = "loiter"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and 0.0 < self.speedup <= 100.0):
             raise InvalidValueError("--speedup", self.speedup, "a number in (0, 100]")
         if self.clock not in CLOCKS:
             raise InvalidValueError("--clock", self.clock, " or ".join(CLOCKS))
+        if self.safe_mode not in SAFE_MODES:
+            raise InvalidValueError("--safe-mode", self.safe_mode, " or ".join(SAFE_MODES))
         lat, lon, alt = self.home
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
             raise InvalidValueError("--home", self.home, "LAT,LON,ALT with valid degrees")
@@ -266,6 +287,7 @@ def run_mavlink(
     vehicles: dict[str, LinkedVehicle] = {}
     rows = [] if rows is None else rows
     sitls: list[SitlProcess] = []
+    finished = False
     try:
         with sigterm_as_interrupt():
             # 1. spawn the SITL children (they wait for 'start')
@@ -335,7 +357,10 @@ def run_mavlink(
                 scenario, {vid: lv.adapter for vid, lv in vehicles.items()}, clock,
                 rows.append, progress, record,
             )  # fmt: skip
+            finished = True
     finally:
+        if not finished and options.safe_mode != "none":
+            leave_in_safe_mode(vehicles, options.safe_mode, say)
         for lv in vehicles.values():
             with contextlib.suppress(Exception):
                 lv.adapter.close()
@@ -371,6 +396,22 @@ def run_mavlink(
     )
 
 
+def leave_in_safe_mode(
+    vehicles: dict[str, LinkedVehicle], mode: str, say: Callable[[str], None]
+) -> None:
+    """A run that ends early: every external vehicle (not a spawned SITL, which stops
+    with the run) is switched to ``mode`` so it flies on by itself, not left in GUIDED
+    with its last set points."""
+    for vid, lv in vehicles.items():
+        if lv.process is not None:
+            continue
+        try:
+            lv.adapter.enter_safe_mode(mode, timeout_s=5.0)
+            say(f"{vid}: left in {mode} mode")
+        except Exception as e:  # the link may be what failed: say so, go on
+            say(f"{vid}: could not be put in {mode} mode: {e}")
+
+
 def parse_home(text: str | None) -> tuple[float, float, float]:
     if text is None:
         return DEFAULT_HOME
@@ -392,6 +433,8 @@ __all__ = [
     "SitlProcess",
     "effective_scenario",
     "extrapolate",
+    "heartbeat_timeout_s",
+    "leave_in_safe_mode",
     "parse_home",
     "run_mavlink",
 ]

@@ -112,6 +112,9 @@ class SitlProcess:
         with contextlib.suppress(OSError, ValueError):
             assert self.proc.stdin is not None
             self.proc.stdin.close()
+        if self.proc.poll() is None:  # a stopped (SIGSTOP, Ctrl-Z) child must run to exit
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(signal.SIGCONT)
         for sig in (None, signal.SIGTERM, signal.SIGKILL):
             if sig is not None and self.proc.poll() is None:
                 with contextlib.suppress(ProcessLookupError):

@@ -52,11 +52,13 @@ from uavform.app.mavlink_run import (
     CLOCKS,
     DEFAULT_HOME,
     MIN_REAL_PERIOD_S,
+    SAFE_MODES,
     MavlinkRunResult,
     bring_up_spawned,
     check_mavlink_scenario,
     effective_scenario,
     first_command,
+    leave_in_safe_mode,
     make_adapter,
 )
 from uavform.app.signals import sigterm_as_interrupt
@@ -65,8 +67,6 @@ from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario
 from uavform.supervision import LinkSample
 from uavform.types import FormationSetpoint, VehicleKind, VehicleState
-
-SAFE_MODES = ("loiter", "rtl", "none")
 
 
 class FleetStopped(KeyboardInterrupt):
@@ -444,10 +444,8 @@ def run_agent(
             finished = True
     finally:
         if lv is not None:
-            if not finished and lv.process is None and options.safe_mode != "none":
-                with contextlib.suppress(Exception):
-                    lv.adapter.enter_safe_mode(options.safe_mode)
-                    say(f"{vid}: left in {options.safe_mode} mode")
+            if not finished and options.safe_mode != "none":
+                leave_in_safe_mode({vid: lv}, options.safe_mode, say)
             with contextlib.suppress(Exception):
                 lv.adapter.close()
             if lv.process is not None:
