@@ -2,7 +2,7 @@
 including those inside functions): the core (``uavform/`` outside ``app/``) is pure and
 imports neither ``sim``, ``bridges`` nor the application layer; ``sim`` and ``bridges``
 wrap the core and never import the application layer; ``sim`` and ``bridges`` do not import
-each other."""
+each other — except the one MAVLink vocabulary both sides of the link speak."""
 
 from __future__ import annotations
 
@@ -19,6 +19,8 @@ FORBIDDEN = {
     "sim": ("bridges", "uavform.app"),
     "bridges": ("sim", "uavform.app"),
 }
+#: the one exception: the SITL speaks the adapters' MAVLink vocabulary (a leaf module)
+ALLOWED = {"sim": ("bridges.mavlink.vocabulary",)}
 #: what the core may not do either: sockets, threads, subprocesses (pure computation)
 CORE_IO = ("socket", "threading", "subprocess", "select", "selectors", "asyncio")
 
@@ -49,9 +51,16 @@ def test_layers_import_only_downwards(kind):
         f"{p.relative_to(ROOT)}:{line}: imports {name}"
         for p in modules(kind)
         for line, name in imports(p)
-        if hits(name, FORBIDDEN[kind])
+        if hits(name, FORBIDDEN[kind]) and name not in ALLOWED.get(kind, ())
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_the_shared_vocabulary_is_a_leaf():
+    """What sim may import of bridges depends on nothing but pymavlink."""
+    path = ROOT / "bridges" / "mavlink" / "vocabulary.py"
+    names = {n for _, n in imports(path)} - {"__future__", "enum"}
+    assert names and all(n.startswith("pymavlink") for n in names), names
 
 
 def test_core_does_no_io():

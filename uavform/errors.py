@@ -49,4 +49,10 @@ class LinkError(UavformError, RuntimeError):
 
 
 class CommandRejectedError(LinkError):
-    """An autopilot refused a command (COMMAND_ACK not ACCEPTED)."""
+    """An autopilot refused a command (COMMAND_ACK not ACCEPTED): ``command`` is its
+    MAV_CMD id (or name), ``result`` the MAV_RESULT."""
+
+    def __init__(self, message: str, command: int | str | None = None, result: int | None = None):
+        super().__init__(message)
+        self.command = command
+        self.result = result

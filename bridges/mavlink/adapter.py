@@ -33,14 +33,17 @@ from bridges.mavlink.link import (
     result_name,
 )
 from bridges.mavlink.telemetry import TelemetryConfig, TelemetryDecoder, VehicleStatus
+from bridges.mavlink.vocabulary import (
+    FAILED,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    TEMPORARILY_REJECTED,
+)
 from uavform.autopilot import AutopilotMode
 from uavform.errors import CommandRejectedError, InvalidValueError, LinkError
 from uavform.types import HoldCommand, Saturation, VehicleLimits, VehicleState
-
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 
 # message ids for SET_MESSAGE_INTERVAL
 MSG_IDS = {
@@ -89,6 +92,10 @@ class AdapterConfig:
                 raise InvalidValueError(f"message_rates_hz.{name}", hz, "> 0")
 
 
+#: COMMAND_ACK results after which arming is retried (pre-arm checks not yet passed)
+RETRYABLE_RESULTS = (TEMPORARILY_REJECTED, FAILED)
+
+
 class MavlinkAutopilot:
     """Base of the firmware adapters (not used directly)."""
 
@@ -129,7 +136,9 @@ class MavlinkAutopilot:
             name, result = rejected[0]
             raise CommandRejectedError(
                 f"{name} rejected by the {self.firmware_name} vehicle: {result_name(result)} "
-                f"({result}); {len(rejected)} rejection(s) since the last send"
+                f"({result}); {len(rejected)} rejection(s) since the last send",
+                name,
+                result,
             )
         if self._in_hold and self.link.link_alive:
             self._emit(clipped, full=False)
@@ -264,8 +273,9 @@ class MavlinkAutopilot:
             try:
                 self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
                 break
-            except CommandRejectedError:
-                if time.monotonic() >= deadline:
+            except CommandRejectedError as e:
+                # pre-arm checks still running: worth retrying; DENIED, UNSUPPORTED: not
+                if e.result not in RETRYABLE_RESULTS or time.monotonic() >= deadline:
                     raise
                 # wait for the next SYS_STATUS/HEARTBEAT before retrying
                 n = self.status.heartbeats

@@ -53,27 +53,21 @@ from typing import ClassVar
 from bridges.mavlink import units
 from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
 from bridges.mavlink.telemetry import SpeedSource
+from bridges.mavlink.vocabulary import (
+    HEADING_TYPE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    SPEED_TYPE_AIRSPEED,
+    PlaneMode,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import HoldCommand, Saturation, wrap_pi
 
 GRAVITY_MPS2 = 9.80665
-MAV_CMD_GUIDED_CHANGE_SPEED = 43000
-MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
-MAV_CMD_GUIDED_CHANGE_HEADING = 43002
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-HEADING_TYPE_HEADING = 1
-SPEED_TYPE_AIRSPEED = 0
 MIN_LATERAL_ACCEL_MPS2 = 0.05  # the firmware's floor for p3
-
-
-class PlaneMode:
-    MANUAL = 0
-    AUTO = 10
-    RTL = 11
-    LOITER = 12
-    TAKEOFF = 13
-    GUIDED = 15
 
 
 @dataclass(frozen=True, slots=True)

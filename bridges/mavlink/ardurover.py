@@ -16,29 +16,18 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from bridges.mavlink.adapter import AdapterConfig, MavlinkAutopilot
+from bridges.mavlink.vocabulary import (
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_LOCAL_NED,
+    TYPEMASK_VELOCITY_YAW_RATE,
+    CopterMode,
+    RoverMode,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import HoldCommand
 
-TYPE_MASK_VEL_YAWRATE = 1479  # 0b0000_0101_1100_0111
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_NED = 8
-MAV_CMD_NAV_TAKEOFF = 22
-
-
-class RoverMode:
-    MANUAL = 0
-    HOLD = 4
-    AUTO = 10
-    RTL = 11
-    GUIDED = 15
-
-
-class CopterMode:
-    STABILIZE = 0
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
+TYPE_MASK_VEL_YAWRATE = TYPEMASK_VELOCITY_YAW_RATE
 
 
 @dataclass(frozen=True, slots=True)

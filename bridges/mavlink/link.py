@@ -31,21 +31,15 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bridges.mavlink.signing import load_signing_key
+from bridges.mavlink.vocabulary import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_TYPE_GCS,
+    result_name,
+)
 from uavform.errors import CommandRejectedError, InvalidValueError, LinkError
 
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_RESULT_NAMES = {
-    0: "ACCEPTED",
-    1: "TEMPORARILY_REJECTED",
-    2: "DENIED",
-    3: "UNSUPPORTED",
-    4: "FAILED",
-    5: "IN_PROGRESS",
-    6: "CANCELLED",
-}
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
 MAX_PENDING_PER_COMMAND = 32
 
 
@@ -54,10 +48,6 @@ def command_name(command: int) -> str:
     enum = mavlink2.enums.get("MAV_CMD", {})
     entry = enum.get(command)
     return entry.name if entry is not None else f"MAV_CMD {command}"
-
-
-def result_name(result: int) -> str:
-    return MAV_RESULT_NAMES.get(result, f"MAV_RESULT {result}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -368,7 +358,9 @@ class MavlinkLink:
             attempt += 1
         if p.result != MAV_RESULT_ACCEPTED:
             raise CommandRejectedError(
-                f"{p.name} ({command}) rejected: {result_name(p.result)} ({p.result})"
+                f"{p.name} ({command}) rejected: {result_name(p.result)} ({p.result})",
+                command,
+                p.result,
             )
         return p
 

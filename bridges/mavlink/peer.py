@@ -29,7 +29,18 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bridges.mavlink import units
 from bridges.mavlink.geodetic import GeoPoint, LocalFrame
+from bridges.mavlink.vocabulary import (
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+)
 from uavform.types import wrap_pi
+
+GUIDED_CHANGE_COMMANDS = (
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+)
 
 G = 9.80665
 
@@ -310,15 +321,15 @@ class ScriptedVehicle:
             self._ack(c, 0)
             self._send_heartbeat_unlocked()
             return None
-        if c in (43000, 43001, 43002) and self.firmware == "arduplane":
+        if c in GUIDED_CHANGE_COMMANDS and self.firmware == "arduplane":
             if not guided:
                 return self._ack(c, 4)
-            if c == 43000:
+            if c == MAV_CMD_GUIDED_CHANGE_SPEED:
                 lo, hi = self.airspeed_limits
                 if int(p1) != 0 or not lo <= p2 <= hi:
                     return self._ack(c, 2)
                 self.v_c = p2
-            elif c == 43001:
+            elif c == MAV_CMD_GUIDED_CHANGE_ALTITUDE:
                 z = m.z if m.get_type() == "COMMAND_INT" else m.param7
                 if z in (0.0, -1.0):
                     return self._ack(c, 2)

@@ -30,12 +30,13 @@ from bridges.mavlink.ardurover import (
     VelocitySetpoint,
     VelocityYawRateAutopilot,
 )
+from bridges.mavlink.vocabulary import ATT_BODY_RATES_IGNORE
 from uavform.errors import InvalidValueError
 from uavform.types import HoldCommand
 
 PX4_MAIN_MODE_OFFBOARD = 6
 PX4_OFFBOARD_CUSTOM_MODE = PX4_MAIN_MODE_OFFBOARD << 16
-ATTITUDE_TARGET_IGNORE_BODY_RATES = 1 | 2 | 4
+ATTITUDE_TARGET_IGNORE_BODY_RATES = ATT_BODY_RATES_IGNORE
 
 
 def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:

@@ -25,14 +25,16 @@ from enum import Enum
 from bridges.mavlink import units
 from bridges.mavlink.clock import ClockSync, TimeBase
 from bridges.mavlink.geodetic import LocalFrame
+from bridges.mavlink.vocabulary import (
+    EKF_REQUIRED_FLAGS,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_SYS_STATUS_AHRS,
+    MAV_SYS_STATUS_PREARM_CHECK,
+)
 from uavform.errors import InvalidValueError
 from uavform.types import VehicleState, wrap_pi
 
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_SYS_STATUS_AHRS = 0x200000
-MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 # EKF_STATUS_REPORT: attitude, horizontal velocity, absolute horizontal position
-EKF_REQUIRED_FLAGS = 1 | 2 | 16
 
 
 class SpeedSource(Enum):

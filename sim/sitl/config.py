@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum, IntEnum
+from enum import Enum
 
+from bridges.mavlink.vocabulary import CopterMode, PlaneMode, RoverMode  # noqa: F401 - re-exported
 from sim.vehicle import InitialState
 from uavform.errors import InvalidValueError
 from uavform.models import HoldingParams
@@ -18,41 +19,6 @@ class Firmware(Enum):
     ARDUPLANE = "arduplane"
     ARDUROVER = "ardurover"
     ARDUCOPTER = "arducopter"
-
-
-class PlaneMode(IntEnum):
-    """ArduPlane custom modes (HEARTBEAT.custom_mode) emulated here."""
-
-    MANUAL = 0
-    AUTO = 10
-    RTL = 11
-    LOITER = 12
-    TAKEOFF = 13
-    GUIDED = 15
-    INITIALISING = 16
-
-
-class RoverMode(IntEnum):
-    """ArduRover custom modes emulated here."""
-
-    MANUAL = 0
-    HOLD = 4
-    AUTO = 10
-    RTL = 11
-    GUIDED = 15
-    INITIALISING = 16
-
-
-class CopterMode(IntEnum):
-    """ArduCopter custom modes emulated here (Copter has no INITIALISING mode number: it
-    reports STABILIZE while it initialises)."""
-
-    STABILIZE = 0
-    ALT_HOLD = 2
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,6 +14,12 @@ from typing import Any, BinaryIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from bridges.mavlink.vocabulary import (
+    TYPEMASK_POSITION_IGNORE,
+    TYPEMASK_VELOCITY_IGNORE,
+    TYPEMASK_YAW_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
+)
 from sim.sitl.config import Firmware, SitlConfig
 from sim.sitl.firmware import (
     ACCEPTED,
@@ -311,13 +317,13 @@ class VehicleEndpoint(TelemetryEncoder):
     def on_set_position_target_local_ned(self, m: Any) -> None:
         tm = m.type_mask
         used: list[float] = []
-        if tm & 0b111 != 0b111:
+        if tm & TYPEMASK_POSITION_IGNORE != TYPEMASK_POSITION_IGNORE:
             used += [m.x, m.y, m.z]
-        if tm & 0b111000 != 0b111000:
+        if tm & TYPEMASK_VELOCITY_IGNORE != TYPEMASK_VELOCITY_IGNORE:
             used += [m.vx, m.vy, m.vz]
-        if not tm & 1024:
+        if not tm & TYPEMASK_YAW_IGNORE:
             used.append(m.yaw)
-        if not tm & 2048:
+        if not tm & TYPEMASK_YAW_RATE_IGNORE:
             used.append(m.yaw_rate)
         if not all(math.isfinite(v) for v in used):
             self.stats["rx_nan"] += 1

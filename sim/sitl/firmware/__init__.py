@@ -9,8 +9,7 @@ Attitude.cpp / altitude.cpp, Rover mode_guided, AP_Arming); see sim/sitl/API.md.
 
 from __future__ import annotations
 
-from sim.sitl.config import Firmware, SitlConfig
-from sim.sitl.firmware.base import (
+from bridges.mavlink.vocabulary import (
     ACCEPTED,
     ARM_FORCE_MAGIC,
     DENIED,
@@ -18,9 +17,12 @@ from sim.sitl.firmware.base import (
     MAV_CMD_GUIDED_CHANGE_ALTITUDE,
     MAV_CMD_GUIDED_CHANGE_HEADING,
     MAV_CMD_GUIDED_CHANGE_SPEED,
-    SENSORS_PRESENT,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
+)
+from sim.sitl.config import Firmware, SitlConfig
+from sim.sitl.firmware.base import (
+    SENSORS_PRESENT,
     Command,
     Emulator,
     command_long_as_int,

@@ -15,19 +15,15 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from bridges.mavlink.vocabulary import (
+    ACCEPTED,
+    ARM_FORCE_MAGIC,
+    DENIED,
+    FAILED,
+    UNSUPPORTED,
+)
 from sim.sitl.config import Firmware, SitlConfig
 from uavform.types import VehicleState
-
-ACCEPTED = mav.MAV_RESULT_ACCEPTED
-DENIED = mav.MAV_RESULT_DENIED
-FAILED = mav.MAV_RESULT_FAILED
-UNSUPPORTED = mav.MAV_RESULT_UNSUPPORTED
-TEMPORARILY_REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
-
-MAV_CMD_GUIDED_CHANGE_SPEED = 43000
-MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
-MAV_CMD_GUIDED_CHANGE_HEADING = 43002
-ARM_FORCE_MAGIC = 21196
 
 SENSORS_PRESENT = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO

@@ -7,12 +7,20 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sim.sitl.config import CopterMode, Firmware, SitlConfig
-from sim.sitl.firmware.base import (
+from bridges.mavlink.vocabulary import (
     ACCEPTED,
     DENIED,
     FAILED,
+    TYPEMASK_ACCEL_IGNORE,
+    TYPEMASK_FORCE_SET,
+    TYPEMASK_POSITION_IGNORE,
+    TYPEMASK_VELOCITY_IGNORE,
+    TYPEMASK_YAW_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
     UNSUPPORTED,
+)
+from sim.sitl.config import CopterMode, Firmware, SitlConfig
+from sim.sitl.firmware.base import (
     Command,
     Emulator,
 )
@@ -162,12 +170,12 @@ class CopterEmulator(Emulator):
             self._stop()
             return
         tm = m.type_mask
-        pos_ignore = tm & 0b111 == 0b111
-        vel_ignore = tm & 0b111000 == 0b111000
-        acc_ignore = tm & 0b111000000 == 0b111000000
-        force_set = bool(tm & 512)
-        yaw_ignore = bool(tm & 1024)
-        rate_ignore = bool(tm & 2048)
+        pos_ignore = tm & TYPEMASK_POSITION_IGNORE == TYPEMASK_POSITION_IGNORE
+        vel_ignore = tm & TYPEMASK_VELOCITY_IGNORE == TYPEMASK_VELOCITY_IGNORE
+        acc_ignore = tm & TYPEMASK_ACCEL_IGNORE == TYPEMASK_ACCEL_IGNORE
+        force_set = bool(tm & TYPEMASK_FORCE_SET)
+        yaw_ignore = bool(tm & TYPEMASK_YAW_IGNORE)
+        rate_ignore = bool(tm & TYPEMASK_YAW_RATE_IGNORE)
         if force_set and not acc_ignore:
             self._stop()
             return

@@ -8,15 +8,22 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sim.sitl.config import Firmware, PlaneMode, SitlConfig
-from sim.sitl.firmware.base import (
+from bridges.mavlink.vocabulary import (
     ACCEPTED,
+    ATT_ATTITUDE_IGNORE,
+    ATT_BODY_PITCH_RATE_IGNORE,
+    ATT_BODY_RATES_IGNORE,
+    ATT_BODY_ROLL_RATE_IGNORE,
+    ATT_THROTTLE_IGNORE,
     DENIED,
     FAILED,
     MAV_CMD_GUIDED_CHANGE_ALTITUDE,
     MAV_CMD_GUIDED_CHANGE_HEADING,
     MAV_CMD_GUIDED_CHANGE_SPEED,
     UNSUPPORTED,
+)
+from sim.sitl.config import Firmware, PlaneMode, SitlConfig
+from sim.sitl.firmware.base import (
     Command,
     Emulator,
     _quat_roll_pitch_yaw,
@@ -196,13 +203,13 @@ class PlaneEmulator(Emulator):
         if self.mode != PlaneMode.GUIDED:
             return
         roll, pitch, _ = _quat_roll_pitch_yaw(list(m.q))
-        use = m.type_mask ^ 0xFF
-        att = use & 0b10000111
-        if att & 0b10000001 or att == 0b10000000:
+        use = m.type_mask ^ 0xFF  # the fields used
+        att = use & (ATT_ATTITUDE_IGNORE | ATT_BODY_RATES_IGNORE)
+        if att & (ATT_ATTITUDE_IGNORE | ATT_BODY_ROLL_RATE_IGNORE) or att == ATT_ATTITUDE_IGNORE:
             self.forced_roll = (roll, self.t_s)
-        if att & 0b10000010 or att == 0b10000000:
+        if att & (ATT_ATTITUDE_IGNORE | ATT_BODY_PITCH_RATE_IGNORE) or att == ATT_ATTITUDE_IGNORE:
             self.forced_pitch = (pitch, self.t_s)
-        if use & 0b01000000:
+        if use & ATT_THROTTLE_IGNORE:
             self.forced_throttle = (min(max(m.thrust, 0.0), 1.0), self.t_s)
 
     # -- flight --------------------------------------------------------------------------

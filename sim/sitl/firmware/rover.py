@@ -7,11 +7,13 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sim.sitl.config import Firmware, RoverMode, SitlConfig
-from sim.sitl.firmware.base import (
+from bridges.mavlink.vocabulary import (
     ACCEPTED,
     FAILED,
     UNSUPPORTED,
+)
+from sim.sitl.config import Firmware, RoverMode, SitlConfig
+from sim.sitl.firmware.base import (
     Command,
     Emulator,
     _quat_roll_pitch_yaw,
