@@ -7,13 +7,18 @@ chain of five end to end (50 s simulated, terminal controllers at 10 Hz).
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.fixtures (a checkout)
+
 import argparse
 import math
 import statistics
 import time
 
+from tests.fixtures.dmpc_reference import RobotStart, run_formation
 from uavform.controllers._dmpc_model import CostModel
-from uavform.controllers._dmpc_scenario import RobotStart, run_formation
 from uavform.controllers.dual_mode_mpc import DualModeMPC, DualModeSettings, TerminalKind, solve
 from uavform.types import LeaderFrameOffset
 

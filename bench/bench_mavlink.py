@@ -12,6 +12,11 @@ Usage: python bench/bench_mavlink.py [--n 500]
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.fixtures (a checkout)
+
 import argparse
 import statistics
 import time
@@ -67,7 +72,7 @@ def bench_command_ack(n: int) -> None:
 
 def bench_telemetry(n: int) -> None:
     from bridges.mavlink import AdapterConfig, ArduRoverAutopilot, GeoPoint, LinkConfig
-    from bridges.mavlink.peer import ScriptedVehicle
+    from tests.fixtures.scripted_peer import ScriptedVehicle
 
     home = GeoPoint(47.39, 8.54, 488.0)
     with ScriptedVehicle("ardurover", home, airborne=True, rate_hz=50.0) as v:

@@ -180,7 +180,7 @@ BAD = [
     (  # was: sat at 0 % while memory grew ~15 MB/s
         "absurd duration",
         ["--set", "scenario.duration_s=1e12"],
-        "at most 2,000,000 log rows",
+        "at most 20,000,000 log rows",
     ),
     ("absurd substeps", ["--set", "scenario.integrator_substeps=1000000000"], "substeps"),
     (

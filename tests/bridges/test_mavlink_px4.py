@@ -7,8 +7,8 @@ import math
 import pytest
 
 from bridges.mavlink import AdapterConfig, GeoPoint, LinkConfig, Px4Autopilot, Px4Frame
-from bridges.mavlink.peer import ScriptedVehicle
 from bridges.mavlink.px4 import PX4_OFFBOARD_CUSTOM_MODE, Px4FixedWingLoops, euler_to_quaternion
+from tests.fixtures.scripted_peer import ScriptedVehicle
 from uavform.autopilot import AutopilotMode
 from uavform.errors import CommandRejectedError, InvalidValueError
 from uavform.types import HoldCommand, VehicleLimits

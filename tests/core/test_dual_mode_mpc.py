@@ -10,6 +10,7 @@ import scipy.integrate
 import scipy.optimize
 
 import uavform.controllers.dual_mode_mpc as dmpc
+from tests.fixtures.dmpc_reference import RobotStart, ScenarioResult, run_formation
 from uavform.controllers._dmpc_model import (
     CostModel,
     InputBox,
@@ -18,7 +19,6 @@ from uavform.controllers._dmpc_model import (
     terminal_norm,
     unicycle_step,
 )
-from uavform.controllers._dmpc_scenario import RobotStart, ScenarioResult, run_formation
 from uavform.controllers._dmpc_solver import solve_lm
 from uavform.controllers.base import Controller, Event, LeaderPlan, OutputKind
 from uavform.controllers.dual_mode_mpc import (

@@ -34,7 +34,7 @@ from uavform.app.cli_support import (
     parse_speedup,
     run_keeping_log,
 )
-from uavform.app.outputs import OutputDir, write_all
+from uavform.app.outputs import OutputDir, log_rows, write_all
 from uavform.app.signals import Terminated, sigterm_as_interrupt
 from uavform.errors import InvalidValueError, UavformError
 
@@ -70,9 +70,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     out = OutputDir(args.out if args.out is not None else Path("runs") / scenario.name)
     progress = Progress(f"simulate {scenario.name}", enabled=not args.quiet)
     t0 = time.perf_counter()
+    ticks = round(scenario.duration_s / scenario.dt_s) + 1
     result = run_keeping_log(
-        scenario, out, args, progress, lambda rows, rec: run(scenario, progress, rows, rec)
-    )
+        scenario, out, args, progress, lambda rows, rec: run(scenario, progress, rows, rec),
+        log_rows(ticks, len(scenario.vehicles), scenario.dt_s, out),
+    )  # fmt: skip
     wall = time.perf_counter() - t0
     summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
     ratio = scenario.duration_s / wall if wall > 0 else float("inf")

@@ -56,14 +56,16 @@ def run_keeping_log(
     args: argparse.Namespace,
     progress: Progress,
     go: Callable[[list, Any], Any],
+    rows: list | None = None,
 ) -> Any:
     """``go(rows, record)``; if the run is cut short (a fault, Ctrl-C, SIGTERM), what it
     logged up to then is written to ``out`` with the reason as the summary's ``status``
-    before the error goes on (exit 1, 130 or 143)."""
+    before the error goes on (exit 1, 130 or 143).  ``rows``: where the rows go (a list, or
+    a :class:`~uavform.app.outputs.LogStream` writing log.csv as they come)."""
     from uavform.app.fleet import FleetRun
     from uavform.app.runner import RunResult
 
-    rows: list = []
+    rows = [] if rows is None else rows
     record = FleetRun()
     try:
         return go(rows, record)

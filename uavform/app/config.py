@@ -159,8 +159,9 @@ _FOLLOWER_KEYS = {
 }  # fmt: skip
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
 _TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh"}
-#: a run's log is held in memory (~1 kB a row): refused beyond this many rows
-MAX_LOG_ROWS = 2_000_000
+#: a run's log beyond this many rows is refused (log.csv ≈ 250 bytes a row: 5 GB); rows
+#: are streamed to disk past uavform.app.outputs.IN_MEMORY_ROWS, so memory stays bounded
+MAX_LOG_ROWS = 20_000_000
 MAX_SUBSTEPS = 1000
 
 

@@ -86,6 +86,46 @@ class OutputDir:
         self.discard()
 
 
+#: a run with more log rows than this streams them to log.csv as they are produced (memory
+#: bounded whatever the duration), keeping a thinned copy for the plots
+IN_MEMORY_ROWS = 200_000
+#: the plots of a streamed run show at most this many ticks per vehicle
+PLOT_TICKS = 20_000
+
+
+class LogStream(list):  # type: ignore[type-arg]
+    """``log.csv`` written row by row as the run goes; the list itself keeps the rows of
+    every ``keep_every``-th tick (what the plots draw).  Used as the fleet loop's sink."""
+
+    def __init__(self, path: Path, dt_s: float, keep_every: int) -> None:
+        super().__init__()
+        self.path = path
+        self._fh = open(path, "w", newline="", encoding="utf-8", buffering=1 << 20)  # noqa: SIM115
+        self._w = csv.writer(self._fh)
+        self._w.writerow(LOG_COLUMNS)
+        self.dt_s = dt_s
+        self.keep_every = keep_every
+        self.written = 0
+
+    def append(self, row: tuple[Any, ...]) -> None:  # type: ignore[override]
+        self._w.writerow(row)
+        self.written += 1
+        if round(row[0] / self.dt_s) % self.keep_every == 0:
+            super().append(row)
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+
+def log_rows(ticks: int, vehicles: int, dt_s: float, out: OutputDir) -> list[Any]:
+    """Where a run's rows go: a list, or — beyond :data:`IN_MEMORY_ROWS` — a
+    :class:`LogStream` into ``out``'s staged ``log.csv``."""
+    if ticks * vehicles <= IN_MEMORY_ROWS or out.tmp is None:
+        return []
+    return LogStream(out.tmp / "log.csv", dt_s, max(1, math.ceil(ticks / PLOT_TICKS)))
+
+
 def write_log(result: RunResult, path: Path) -> None:
     """One row per vehicle per control step (floats as Python's shortest round-trip repr;
     every logged value is finite — states and commands are validated on construction)."""
@@ -218,7 +258,10 @@ def write_all(
         tmp = staged.tmp
         if tmp is None:
             raise RuntimeError("OutputDir already committed or discarded")
-        write_log(result, tmp / "log.csv")
+        if isinstance(result.rows, LogStream):
+            result.rows.close()  # log.csv is written already
+        else:
+            write_log(result, tmp / "log.csv")
         summary = write_summary(result, tmp / "summary.json")
         if plots and result.rows:
             if note:
