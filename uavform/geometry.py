@@ -13,7 +13,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from uavform.errors import FormationGraphError
-from uavform.types import FormationSetpoint, LeaderFrameOffset, Pose, wrap_2pi, wrap_pi
+from uavform.kinematics import formation_rates, relative_polar
+from uavform.types import FormationSetpoint, LeaderFrameOffset, Pose, wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,12 +31,11 @@ class Relative:
 
 def relative(leader: Pose, follower: Pose) -> Relative:
     """F_jk of a follower k about its leader j, (4.7)-(4.8)."""
-    dn = leader.north_m - follower.north_m
-    de = leader.east_m - follower.east_m
-    zeta = math.atan2(de, dn)
-    eta = wrap_2pi(math.pi + zeta - leader.heading_rad)
-    gamma = wrap_pi(leader.heading_rad + eta - follower.heading_rad)
-    return Relative(math.hypot(dn, de), eta, gamma)
+    lp, fp = leader, follower
+    l, eta, gamma = relative_polar(
+        lp.north_m, lp.east_m, lp.heading_rad, fp.north_m, fp.east_m, fp.heading_rad
+    )
+    return Relative(l, eta, gamma)
 
 
 def formation_error(setpoint: FormationSetpoint, rel: Relative) -> tuple[float, float]:
@@ -51,17 +51,10 @@ def formation_rate(
     leader_speed_mps: float,
     leader_turn_rate_rad_s: float,
 ) -> tuple[float, float]:
-    """Ḟ_jk = [l̇, η̇] of (4.9):
-
-    l̇ = V_k cos γ - V_j cos η,   η̇ = (V_j sin η - V_k sin γ - l ω_j) / l.
-    """
-    ldot = speed_mps * math.cos(gamma_rad) - leader_speed_mps * math.cos(bearing_rad)
-    etadot = (
-        leader_speed_mps * math.sin(bearing_rad)
-        - speed_mps * math.sin(gamma_rad)
-        - range_m * leader_turn_rate_rad_s
-    ) / range_m
-    return ldot, etadot
+    """Ḟ_jk = [l̇, η̇] of (4.9) (:func:`uavform.kinematics.formation_rates`)."""
+    return formation_rates(
+        range_m, bearing_rad, gamma_rad, speed_mps, leader_speed_mps, leader_turn_rate_rad_s
+    )
 
 
 def desired_position(leader: Pose, setpoint: FormationSetpoint) -> tuple[float, float]:

@@ -83,6 +83,20 @@ def holding_rhs(t: float, x: np.ndarray, u: np.ndarray, params: HoldingParams) -
     return dx
 
 
+def altitude_transition(
+    params: HoldingParams, dt_s: float
+) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The first two rows of exp(A δT) for the altitude channel of (4.3) augmented with a
+    command ramp, z = [h, ḣ, h_c, ḣ_c], ż = A z: [h, ḣ](t+δT) = rows · z(t), exact (None:
+    no altitude lag, the altitude follows its command)."""
+    if not params.tau_alt_b_s > 0.0:
+        return None
+    ta, tb = params.tau_alt_a_s, params.tau_alt_b_s
+    A = np.array([[0, 1, 0, 0], [-1 / tb, -1 / ta, 1 / tb, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float)
+    rows = scipy.linalg.expm(A * dt_s)[:2].tolist()
+    return tuple(rows[0]), tuple(rows[1])
+
+
 class HoldingStep:
     """Exact-in-the-linear-channels discrete step of (4.2)-(4.3) over ``dt_s``.
 
@@ -120,15 +134,7 @@ class HoldingStep:
                 nodes.append((wgt * hs, s, a, b))
         self._nodes = tuple(nodes)
         self._end = lags(dt_s)
-        if params.tau_alt_b_s > 0.0:
-            # augmented linear system z = [h, ḣ, h_c, ḣ_c]: ż = A z, exact over dt
-            ta, tb = params.tau_alt_a_s, params.tau_alt_b_s
-            A = np.array(
-                [[0, 1, 0, 0], [-1 / tb, -1 / ta, 1 / tb, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float
-            )
-            self._alt = tuple(map(tuple, scipy.linalg.expm(A * dt_s)[:2].tolist()))
-        else:
-            self._alt = None
+        self._alt = altitude_transition(params, dt_s)
 
     def step(
         self,

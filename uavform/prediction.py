@@ -15,9 +15,9 @@ Pure functions; the agent keeps the queue of in-flight commands.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
+from uavform.kinematics import arc_displacement
 from uavform.models import HoldingParams, HoldingStep
 from uavform.types import HoldCommand, VehicleState, wrap_pi
 
@@ -29,13 +29,7 @@ def extrapolate(state: VehicleState, horizon_s: float) -> VehicleState:
     v, w = state.speed_mps, state.turn_rate_rad_s
     psi = state.heading_rad
     dpsi = w * horizon_s
-    if abs(dpsi) < 1e-9:
-        dn = v * horizon_s * math.cos(psi)
-        de = v * horizon_s * math.sin(psi)
-    else:
-        r = v / w
-        dn = r * (math.sin(psi + dpsi) - math.sin(psi))
-        de = r * (math.cos(psi) - math.cos(psi + dpsi))
+    dn, de = arc_displacement(v, w, psi, horizon_s)
     return VehicleState(
         state.t_s + horizon_s,
         state.north_m + dn,

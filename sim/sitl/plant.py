@@ -28,7 +28,7 @@ import scipy.linalg
 
 from sim.sitl.config import PlantParams
 from uavform.errors import InvalidValueError
-from uavform.models import HoldingParams
+from uavform.models import HoldingParams, altitude_transition
 from uavform.types import VehicleLimits, VehicleState, require_finite, wrap_pi
 
 GRAVITY_MPS2 = 9.80665
@@ -125,14 +125,7 @@ class PlaneAirframe:
         lag = plant.speed_lag_s if realistic else params.tau_speed_s
         self._speed_q = math.exp(-dt_s / lag) if lag > 0.0 else 0.0
         self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
-        if params.tau_alt_b_s > 0.0:
-            ta, tb = params.tau_alt_a_s, params.tau_alt_b_s
-            m = np.array(
-                [[0, 1, 0, 0], [-1 / tb, -1 / ta, 1 / tb, 0], [0, 0, 0, 1], [0, 0, 0, 0]], float
-            )
-            self._alt = tuple(map(tuple, scipy.linalg.expm(m * dt_s)[:2].tolist()))
-        else:
-            self._alt = None
+        self._alt = altitude_transition(params, dt_s)  # (4.3), the one implementation
 
     @property
     def eas2tas(self) -> float:

@@ -18,6 +18,7 @@ from typing import Any
 from uavform.controllers import registry
 from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
 from uavform.hold import HoldMapper
+from uavform.kinematics import relative_polar
 from uavform.prediction import extrapolate, predict_own, predictor_model
 from uavform.scenario import FollowerSpec, ScheduleSegment
 from uavform.supervision import (
@@ -370,10 +371,9 @@ class FollowerAgent:
     ) -> tuple[Any, ...]:
         """The log row of this tick (the command in force) and the statistics update."""
         cmd, res = self.last  # type: ignore[misc]
-        dn = lst.north_m - st.north_m
-        de = lst.east_m - st.east_m
-        rng = math.hypot(dn, de)
-        brg = (math.pi + math.atan2(de, dn) - lst.heading_rad) % (2.0 * math.pi)
+        rng, brg, _ = relative_polar(
+            lst.north_m, lst.east_m, lst.heading_rad, st.north_m, st.east_m, st.heading_rad
+        )  # (4.7)-(4.8)
         if isinstance(sp, FormationSetpoint):
             d_l, d_b = sp.range_m, sp.bearing_rad
         else:  # offsets: report the errors of the equivalent (l, η)

@@ -17,7 +17,6 @@ ages), so controllers that difference leader poses over time (C3) see the run's 
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from typing import Any
 from sim.sitl.server import LOCKSTEP_NAME
 from uavform.app.sitl_process import SitlProcess
 from uavform.errors import LinkError
+from uavform.kinematics import arc_displacement
 from uavform.scenario import VehicleSpec
 from uavform.types import VehicleState, wrap_pi
 
@@ -47,12 +47,7 @@ def extrapolate(st: VehicleState, dt_s: float, t_s: float) -> VehicleState:
     v, w = 0.5 * (v0 + v1), 0.5 * (w0 + w1)
     psi0 = st.heading_rad
     psi1 = psi0 + w * dt_s
-    if abs(w * dt_s) > 1e-9:
-        dn = v / w * (math.sin(psi1) - math.sin(psi0))
-        de = -v / w * (math.cos(psi1) - math.cos(psi0))
-    else:
-        dn = v * dt_s * math.cos(psi0 + 0.5 * w * dt_s)
-        de = v * dt_s * math.sin(psi0 + 0.5 * w * dt_s)
+    dn, de = arc_displacement(v, w, psi0, dt_s)
     return dataclasses.replace(
         st,
         t_s=t_s,

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from uavform.errors import InvalidValueError
+from uavform.kinematics import sinc, sinc_prime
 from uavform.types import LeaderFrameOffset, require_finite, wrap_pi
 
 PoseTuple = tuple[float, float, float]
@@ -63,20 +64,6 @@ class InputBox:
             self.min_speed_mps - tol <= v <= self.max_speed_mps + tol
             and abs(w) <= self.max_turn_rate_rad_s + tol
         )
-
-
-def sinc(z: float) -> float:
-    """sin z / z (1 at 0)."""
-    if abs(z) < 1e-4:
-        return 1.0 - z * z / 6.0
-    return math.sin(z) / z
-
-
-def sinc_prime(z: float) -> float:
-    """d/dz (sin z / z)."""
-    if abs(z) < 1e-4:
-        return -z / 3.0
-    return (z * math.cos(z) - math.sin(z)) / (z * z)
 
 
 def unicycle_step(p: PoseTuple, v: float, w: float, dt_s: float) -> PoseTuple:

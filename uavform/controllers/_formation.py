@@ -19,10 +19,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 from uavform.controllers.base import Event
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, Pose, VehicleState, require_finite, wrap_2pi, wrap_pi
+from uavform.kinematics import formation_rates, relative_polar
+from uavform.types import FormationSetpoint, Pose, VehicleState, require_finite, wrap_pi
 
 
 class Switching(Enum):
@@ -64,17 +66,43 @@ def check_gains(**gains: float) -> None:
 _NO_EVENTS: frozenset[Event] = frozenset()
 
 
+class Measurement(NamedTuple):
+    """F, γ and e = F^d − F (4.6)-(4.10), guarded (:func:`measure`)."""
+
+    l: float
+    eta: float
+    gamma: float
+    v: float
+    e1: float
+    e2: float
+    events: frozenset[Event]
+
+
+class ErrorState(NamedTuple):
+    """:class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ of (4.9) — what every Chapter 4
+    law (C1, C2, C3) starts from (:func:`error_state`)."""
+
+    l: float
+    eta: float
+    gamma: float
+    v: float
+    e1: float
+    e2: float
+    ed1: float
+    ed2: float
+    events: frozenset[Event]
+
+
 def measure(
     own: VehicleState, leader: Pose | VehicleState, sp: FormationSetpoint, guards: Guards
-) -> tuple[float, float, float, float, float, float, frozenset[Event]]:
+) -> Measurement:
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    dn = leader.north_m - own.north_m
-    de = leader.east_m - own.east_m
-    l_true = math.hypot(dn, de)
-    eta = wrap_2pi(math.pi + math.atan2(de, dn) - leader.heading_rad)
-    gamma = wrap_pi(leader.heading_rad + eta - own.heading_rad)
+    l_true, eta, gamma = relative_polar(
+        leader.north_m, leader.east_m, leader.heading_rad,
+        own.north_m, own.east_m, own.heading_rad,
+    )  # fmt: skip
     l = l_true
     v = own.speed_mps
     events = _NO_EVENTS
@@ -87,17 +115,28 @@ def measure(
             v = guards.speed_guard_mps if v >= 0.0 else -guards.speed_guard_mps
             ev.add(Event.SPEED_GUARD)
         events = frozenset(ev)
-    return l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta), events
+    return Measurement(l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta), events)
 
 
-def formation_rates(
-    l: float, eta: float, gamma: float, v: float, vj: float, wj: float
-) -> tuple[float, float]:
-    """Ḟ = [l̇, η̇] of (4.9)."""
-    return (
-        v * math.cos(gamma) - vj * math.cos(eta),
-        (vj * math.sin(eta) - v * math.sin(gamma)) / l - wj,
+def error_state(
+    own: VehicleState,
+    leader: Pose | VehicleState,
+    sp: FormationSetpoint,
+    guards: Guards,
+    leader_speed_mps: float,
+    leader_turn_rate_rad_s: float,
+) -> ErrorState:
+    """The shared preamble of C1 (4.15), C2 (4.24) and C3 (4.30): :func:`measure`, then
+    Ḟ of (4.9) with the leader's (V_j, ω_j) — its own for C1/C2, the tracker's estimate
+    for C3 — and ė = Ḟ^d − Ḟ."""
+    m = measure(own, leader, sp, guards)
+    ldot, etadot = formation_rates(
+        m.l, m.eta, m.gamma, m.v, leader_speed_mps, leader_turn_rate_rad_s
     )
+    return ErrorState(
+        m.l, m.eta, m.gamma, m.v, m.e1, m.e2,
+        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, m.events,
+    )  # fmt: skip
 
 
 def s_terms(

@@ -9,9 +9,8 @@ from typing import ClassVar
 from uavform.controllers._formation import (
     Guards,
     check_gains,
-    formation_rates,
+    error_state,
     g_solve,
-    measure,
     s_terms,
 )
 from uavform.controllers.base import (
@@ -62,11 +61,10 @@ class FeedbackLinearizationController(SettingsController):
         memory: None = None,
     ) -> ControllerStep:
         st = self.settings
-        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        ldot, etadot = formation_rates(l, eta, gam, v, vj, wj)  # (4.9)
-        ed1 = setpoint.range_rate_mps - ldot
-        ed2 = setpoint.bearing_rate_rad_s - etadot
+        l, eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+            own, leader, setpoint, st.guards, vj, wj
+        )
         s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)
         w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
         w2 = -setpoint.bearing_accel_rad_s2 + s2 - st.k2 * ed2 - e2

@@ -17,9 +17,8 @@ from uavform.controllers._formation import (
     Guards,
     Switching,
     check_gains,
-    formation_rates,
+    error_state,
     g_solve,
-    measure,
     vk_squared_term,
 )
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
@@ -152,10 +151,9 @@ class RobustController(SettingsController):
                 leader.alt_m,
                 track.heading_rad + track.turn_rate_rad_s * lead_t,
             )
-        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
-        ldot, etadot = formation_rates(l, eta, gam, v, track.speed_mps, track.turn_rate_rad_s)
-        ed1 = setpoint.range_rate_mps - ldot
-        ed2 = setpoint.bearing_rate_rad_s - etadot
+        l, _eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+            own, leader, setpoint, st.guards, track.speed_mps, track.turn_rate_rad_s
+        )
         q1, q2 = vk_squared_term(l, gam)
         sw, width = st.switching, st.switching_width
         w1 = (

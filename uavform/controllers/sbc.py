@@ -39,7 +39,8 @@ from uavform.controllers.base import (
     VelocityInput,
 )
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, VehicleState, require_finite, wrap_2pi, wrap_pi
+from uavform.kinematics import relative_polar
+from uavform.types import FormationSetpoint, VehicleState, require_finite, wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,9 +84,8 @@ def range_bearing(
     leader_xy: tuple[float, float], leader_heading_rad: float, point_xy: tuple[float, float]
 ) -> tuple[float, float]:
     """(l, η) of a point about the leader, (4.7)-(4.8); η in [0, 2π)."""
-    dn = point_xy[0] - leader_xy[0]
-    de = point_xy[1] - leader_xy[1]
-    return math.hypot(dn, de), wrap_2pi(math.atan2(de, dn) - leader_heading_rad)
+    l, eta, _ = relative_polar(*leader_xy, leader_heading_rad, *point_xy, 0.0)
+    return l, eta
 
 
 def sbc_law(

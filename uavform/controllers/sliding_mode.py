@@ -10,9 +10,8 @@ from uavform.controllers._formation import (
     Guards,
     Switching,
     check_gains,
-    formation_rates,
+    error_state,
     g_solve,
-    measure,
     sliding_terms,
 )
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
@@ -78,11 +77,10 @@ class SlidingModeController(SettingsController):
         memory: None = None,
     ) -> ControllerStep:
         st = self.settings
-        l, eta, gam, v, e1, e2, events = measure(own, leader, setpoint, st.guards)
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        ldot, etadot = formation_rates(l, eta, gam, v, vj, wj)  # (4.9)
-        ed1 = setpoint.range_rate_mps - ldot
-        ed2 = setpoint.bearing_rate_rad_s - etadot
+        l, eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+            own, leader, setpoint, st.guards, vj, wj
+        )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
         t1, t2 = sliding_terms(
             l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2

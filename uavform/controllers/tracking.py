@@ -36,6 +36,7 @@ import numpy as np
 
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController, VelocityInput
 from uavform.errors import InvalidValueError
+from uavform.kinematics import sinc
 from uavform.types import LeaderFrameOffset, VehicleState, wrap_pi
 
 Pose3 = tuple[float, float, float]  # (north_m, east_m, heading_rad) = thesis (x, y, θ)
@@ -136,10 +137,6 @@ def virtual_reference(
     f, r = offset.forward_m, offset.right_m
     pose = (leader.north_m + c * f - s * r, leader.east_m + s * f + c * r, leader.heading_rad)
     return pose, leader.speed_mps - leader.turn_rate_rad_s * r, leader.turn_rate_rad_s
-
-
-def _sinc(a: float) -> float:
-    return 1.0 - a * a / 6.0 if abs(a) < 1e-4 else math.sin(a) / a
 
 
 # ---------------------------------------------------------------------------------------
@@ -252,7 +249,7 @@ class SamsonController(_ErrorTracker):
 
     def law(self, xe: float, ye: float, te: float, vr: float, wr: float) -> tuple[float, float]:
         g = self.settings
-        return vr * math.cos(te) + g.k_1 * xe, wr + g.k_2 * vr * _sinc(te) * ye + g.k_3 * te
+        return vr * math.cos(te) + g.k_1 * xe, wr + g.k_2 * vr * sinc(te) * ye + g.k_3 * te
 
 
 class AlphaAngle(Enum):
@@ -322,6 +319,6 @@ class AicardiController(SettingsController):
             al = phi - theta
             new_memory = theta
         v = g.k_1 * dist * math.cos(al)
-        w = g.k_2 * al + g.k_1 * math.cos(al) * _sinc(al) * (al + g.k_3 * phi)
+        w = g.k_2 * al + g.k_1 * math.cos(al) * sinc(al) * (al + g.k_3 * phi)
         out = _output(v, w, g.bounds, {"l_m": dist, "phi_rad": phi, "alpha_rad": al})
         return dataclasses.replace(out, memory=new_memory) if new_memory is not None else out
