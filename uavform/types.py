@@ -114,6 +114,9 @@ class Pose:
 class VehicleState:
     """Full planar-plus-altitude state of a vehicle under a holding-mode autopilot (4.2)-(4.3).
 
+    ``north_m``, ``east_m``: the local tangent plane about the fleet's home; ``alt_m``:
+    height above home (AMSL − home AMSL: what an altitude hold flies; not the tangent
+    plane's up, which parts from it by the curvature drop d²/2R — bridges.mavlink.geodetic);
     ``speed_mps`` is the speed along the path (negative: a UGV reversing);
     ``speed_rate_mps2`` and ``turn_accel_rad_s2`` are V̇ and ω̇ (what C2 needs of its leader).
     """

@@ -99,7 +99,8 @@ class TelemetryEncoder:
 
     # -- geodesy -------------------------------------------------------------------------
     def geo(self) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, alt_m AMSL) of the current state.
+        """(lat_deg, lon_deg, alt_amsl_m) of the current state (its ``alt_m`` is height
+        above home: alt_amsl_m = home AMSL + alt_m).
 
         WGS-84 via pymap3d, linearised about a reference point that is re-centred whenever
         the vehicle is more than ``GEO_RECENTRE_M`` from it (error ~ d²/R: a few mm), so a
@@ -130,8 +131,11 @@ class TelemetryEncoder:
         h = self.cfg.home
 
         def conv(n: float, e: float, d: float) -> tuple[float, float, float]:
-            lat, lon, alt = pymap3d.ned2geodetic(n, e, d, h.lat_deg, h.lon_deg, h.alt_amsl_m)
-            return float(lat), float(lon), float(alt)
+            # alt_m is height above home (what an autopilot's altitude hold flies, and what
+            # the adapters' LocalFrame.to_local gives back): AMSL = home AMSL + alt, not the
+            # tangent plane's height (they part by the curvature drop d²/2R: 2 m at 5 km)
+            lat, lon, _ = pymap3d.ned2geodetic(n, e, d, h.lat_deg, h.lon_deg, h.alt_amsl_m)
+            return float(lat), float(lon), h.alt_amsl_m - d
 
         g0 = conv(*ned)
         step = 10.0

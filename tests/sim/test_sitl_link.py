@@ -381,3 +381,25 @@ def test_copter_heartbeat_takeoff_velocity_and_3_s_timeout(server_factory) -> No
     # 3 s (its own time) after the last target it stops and hovers
     g.recv("GLOBAL_POSITION_INT", 8, lambda m: m.vx == 0 and m.vy == 0)
     assert h.flying and h.state().alt_m == pytest.approx(5.0, abs=0.01)
+
+
+def test_sitl_altitude_is_height_above_home_as_the_adapters_read_it():
+    """Issue 10 item 6: the SITL reported the tangent plane's height as AMSL − home, the
+    adapters read AMSL − home as alt_m: 2 m apart at 5 km.  Now one convention."""
+    from bridges.mavlink.geodetic import LocalFrame
+    from sim.sitl.endpoint import VehicleEndpoint
+    from sim.vehicle import InitialState as IS
+
+    home = GeoPoint(-35.363262, 149.165237, 584.0)
+    cfg = SitlConfig(model="holding", firmware=Firmware.ARDUPLANE, home=home, port=0,
+                     start_airborne_guided=True, prearm_s=0.0,
+                     initial=IS(5000.0, -3000.0, 120.0, 0.3, 20.0))  # fmt: skip
+    v = VehicleEndpoint(cfg)
+    try:
+        lat, lon, amsl = v.geo()
+        n, e, alt = LocalFrame(home).to_local(lat, lon, amsl)
+    finally:
+        v.close()
+    assert amsl == pytest.approx(584.0 + 120.0, abs=1e-6)
+    assert alt == pytest.approx(120.0, abs=1e-3)
+    assert (n, e) == pytest.approx((5000.0, -3000.0), abs=0.05)

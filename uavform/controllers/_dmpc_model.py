@@ -21,6 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from uavform.controllers._mpc_model import unicycle_step as exact_unicycle_step
 from uavform.errors import InvalidValueError
 from uavform.kinematics import sinc, sinc_prime
 from uavform.types import LeaderFrameOffset, require_finite, wrap_pi
@@ -67,12 +68,10 @@ class InputBox:
 
 
 def unicycle_step(p: PoseTuple, v: float, w: float, dt_s: float) -> PoseTuple:
-    """Exact ZOH step of (5.1) over ``dt_s``; the heading is wrapped to (-π, π]."""
-    x, y, th = p
-    z = 0.5 * w * dt_s
-    c = v * dt_s * sinc(z)
-    a = th + z
-    return (x + c * math.cos(a), y + c * math.sin(a), wrap_pi(th + 2.0 * z))
+    """Exact ZOH step of (5.1) over ``dt_s`` (:func:`uavform.controllers._mpc_model.
+    unicycle_step`, the one implementation), the heading wrapped to (-π, π]."""
+    x, y, th = exact_unicycle_step(p[0], p[1], p[2], v, w, dt_s)
+    return x, y, wrap_pi(th)
 
 
 def formation_error(
