@@ -61,6 +61,9 @@ LOG_COLUMNS = (
     "events",
 )
 
+#: column name -> index in a log row
+_COL = {name: i for i, name in enumerate(LOG_COLUMNS)}
+
 SETTLE_RANGE_M = 1.0
 SETTLE_BEARING_RAD = 0.01
 
@@ -411,8 +414,8 @@ class FollowerAgent:
         return FollowerSummary(
             leader=self.leader,
             controller=self.name,
-            final_range_error_m=r[14] if r else math.nan,
-            final_bearing_error_rad=r[15] if r else math.nan,
+            final_range_error_m=r[_COL["range_error_m"]] if r else math.nan,
+            final_bearing_error_rad=r[_COL["bearing_error_rad"]] if r else math.nan,
             settle_time_s=s["settled_from"],
             max_abs_cmd_speed_mps=s["max_v"],
             max_abs_cmd_turn_rate_rad_s=s["max_w"],
