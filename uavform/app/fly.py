@@ -21,7 +21,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -41,6 +40,7 @@ from bridges.zenoh import (
 from bridges.zenoh.payload import SCHEMA_VERSION, check_name
 from uavform.app.agent import LOG_COLUMNS, FollowerSummary
 from uavform.app.mavlink_run import CLOCKS, MavlinkRunResult, effective_scenario
+from uavform.app.sitl_process import ChildProcess
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
 
@@ -89,33 +89,15 @@ def fleet_name(scenario: Scenario) -> str:
     return check_name("fleet", name.strip("-.")[:64] or "fleet")
 
 
-class AgentProcess:
+class AgentProcess(ChildProcess):
     """One ``uavform agent`` child (its own session: a terminal's Ctrl-C reaches only the
     monitor, which stops the agents; an agent stops when its stdin closes)."""
 
+    what = "agent process"
+
     def __init__(self, vid: str, argv: list[str], out_dir: Path) -> None:
-        self.vid = vid
-        self.argv = argv
+        super().__init__(vid, argv, stdout=subprocess.DEVNULL)
         self.out_dir = out_dir
-        self._err = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(
-            argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err,
-            start_new_session=True,
-        )  # fmt: skip
-
-    def died(self) -> str | None:
-        rc = self.proc.poll()
-        if rc is None:
-            return None
-        return f"agent process exited with code {rc}" + (
-            f": {tail}" if (tail := self.stderr_tail()) else ""
-        )
-
-    def stderr_tail(self, n: int = 600) -> str:
-        with contextlib.suppress(OSError, ValueError):
-            self._err.seek(0)
-            return self._err.read().decode("utf-8", "replace").strip()[-n:]
-        return ""
 
     def stop(self, timeout_s: float, finish_s: float = 0.0) -> int | None:
         """Give it ``finish_s`` to end by itself (a complete run: writing its outputs), then
@@ -123,26 +105,7 @@ class AgentProcess:
         if finish_s > 0.0:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(finish_s)
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdin is not None
-            self.proc.stdin.close()
-        if self.proc.poll() is None:  # a stopped (SIGSTOP, Ctrl-Z) child must run to exit
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.send_signal(signal.SIGCONT)
-        for sig in (None, signal.SIGTERM, signal.SIGKILL):
-            if sig is not None and self.proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s if sig is None else 5.0)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        return self.proc.returncode
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self._err.close()
+        return self._reap(timeout_s, 5.0)
 
 
 class Monitor:

@@ -28,33 +28,31 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-class SitlProcess:
-    """One ``python -m sim.sitl --control-stdin`` child: it announces ``ready``, starts its
-    vehicle on ``start`` and stops on ``stop`` or when its stdin closes (so it never
-    outlives this process, even one that is killed)."""
+class ChildProcess:
+    """A child process of a run: stdin a pipe (the child ends when it closes, so it never
+    outlives this process, even one that is killed), stderr kept for the error message, in
+    its own session (a terminal's Ctrl-C reaches us; we stop the children)."""
 
-    def __init__(self, vid: str, argv: list[str]) -> None:
+    #: what it is, in messages ("SITL process", "agent process")
+    what = "child process"
+
+    def __init__(self, vid: str, argv: list[str], stdout: int = subprocess.PIPE) -> None:
         self.vid = vid
         self.argv = argv
         self._err = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
-            argv,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._err,
-            start_new_session=True,  # a terminal's Ctrl-C reaches us; we stop the children
-        )
-        self._buf = b""
+            argv, stdin=subprocess.PIPE, stdout=stdout, stderr=self._err,
+            start_new_session=True,
+        )  # fmt: skip
 
     @property
     def pid(self) -> int:
         return self.proc.pid
 
-    def stderr_tail(self, n: int = 400) -> str:
+    def stderr_tail(self, n: int = 600) -> str:
         with contextlib.suppress(OSError, ValueError):
             self._err.seek(0)
-            text = self._err.read().decode("utf-8", "replace").strip()
-            return text[-n:]
+            return self._err.read().decode("utf-8", "replace").strip()[-n:]
         return ""
 
     def died(self) -> str | None:
@@ -63,7 +61,48 @@ class SitlProcess:
         if rc is None:
             return None
         tail = self.stderr_tail()
-        return f"SITL process exited with code {rc}" + (f": {tail}" if tail else "")
+        return f"{self.what} exited with code {rc}" + (f": {tail}" if tail else "")
+
+    def say(self, word: str) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            assert self.proc.stdin is not None
+            self.proc.stdin.write(word.encode() + b"\n")
+            self.proc.stdin.flush()
+
+    def _reap(self, timeout_s: float, term_s: float) -> int | None:
+        """Close its stdin (it ends by itself), continue it if it was stopped, then SIGTERM,
+        then SIGKILL; reap it."""
+        with contextlib.suppress(OSError, ValueError):
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        if self.proc.poll() is None:  # a stopped (SIGSTOP, Ctrl-Z) child must run to exit
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(signal.SIGCONT)
+        for sig in (None, signal.SIGTERM, signal.SIGKILL):
+            if sig is not None and self.proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout_s if sig is None else term_s)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        return self.proc.returncode
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self._err.close()
+
+
+class SitlProcess(ChildProcess):
+    """One ``python -m sim.sitl --control-stdin`` child: it announces ``ready``, starts its
+    vehicle on ``start`` and stops on ``stop`` or when its stdin closes."""
+
+    what = "SITL process"
+
+    def __init__(self, vid: str, argv: list[str]) -> None:
+        super().__init__(vid, argv)
+        self._buf = b""
 
     def read_line(self, prefix: str, deadline: float) -> str:
         """The next stdout line starting with ``prefix`` (LinkError on timeout or exit)."""
@@ -89,12 +128,6 @@ class SitlProcess:
             elif (why := self.died()) is not None:
                 raise LinkError(f"vehicle {self.vid}: {why}")
 
-    def say(self, word: str) -> None:
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdin is not None
-            self.proc.stdin.write(word.encode() + b"\n")
-            self.proc.stdin.flush()
-
     def step(self, dt_s: float, seq: int) -> None:
         """Advance the child's vehicles by ``dt_s`` on the stepped clock (its barrier with
         ``seq`` answers over MAVLink, :data:`sim.sitl.server.LOCKSTEP_NAME`)."""
@@ -109,26 +142,12 @@ class SitlProcess:
         """Ask it to stop (``stop``, then EOF), then SIGTERM, then SIGKILL; reap it."""
         if self.proc.poll() is None:
             self.say("stop")
-        with contextlib.suppress(OSError, ValueError):
-            assert self.proc.stdin is not None
-            self.proc.stdin.close()
-        if self.proc.poll() is None:  # a stopped (SIGSTOP, Ctrl-Z) child must run to exit
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.send_signal(signal.SIGCONT)
-        for sig in (None, signal.SIGTERM, signal.SIGKILL):
-            if sig is not None and self.proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s if sig is None else 3.0)
-                break
-            except subprocess.TimeoutExpired:
-                continue
+        rc = self._reap(timeout_s, 3.0)
         with contextlib.suppress(OSError, ValueError):
             assert self.proc.stdout is not None
             self.proc.stdout.close()
-        self._err.close()
-        return self.proc.returncode
+        self.close()
+        return rc
 
 
 def sitl_argv(
@@ -170,4 +189,4 @@ def sitl_argv(
     return argv
 
 
-__all__ = ["IDEAL_ROLL_LIMIT_DEG", "SitlProcess", "free_udp_port", "sitl_argv"]
+__all__ = ["IDEAL_ROLL_LIMIT_DEG", "ChildProcess", "SitlProcess", "free_udp_port", "sitl_argv"]
