@@ -16,7 +16,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Collection
-from typing import Any
+from typing import Any, TypeVar
 
 from bridges.zenoh.faults import LinkFault
 from bridges.zenoh.payload import (
@@ -37,6 +37,8 @@ from bridges.zenoh.payload import (
 )
 from uavform.errors import InvalidValueError
 from uavform.types import FormationSetpoint
+
+M = TypeVar("M")
 
 
 class FleetBus:
@@ -186,18 +188,36 @@ class FleetBus:
         self._order[(kind, vid)] = order
         return True
 
-    def _on_state(self, sample: Any) -> None:
+    def _receive(
+        self,
+        sample: Any,
+        kind: type[M],
+        what: str,
+        keyed: bool = True,
+        check: Callable[[M], None] | None = None,
+    ) -> tuple[str, M] | None:
+        """``(vehicle of the key, decoded message)``, or None — the payload rejected and
+        counted by reason (or its vehicle ignored); never raises (a Zenoh callback)."""
         try:
-            vid = self._vehicle(sample, "state")
+            vid = self._vehicle(sample, what) if keyed else ""
             if vid is None:
-                return
-            msg = decode(sample.payload.to_bytes(), StateMsg, self.fleet)
+                return None
+            msg = decode(sample.payload.to_bytes(), kind, self.fleet)
+            if check is not None:
+                check(msg)
         except PayloadError as e:
-            self._reject(e.reason, f"state: {e}")
+            self._reject(e.reason, f"{what}: {e}")
+            return None
+        except Exception as e:
+            self._reject("malformed", f"{what}: {type(e).__name__}: {e}")
+            return None
+        return vid, msg
+
+    def _on_state(self, sample: Any) -> None:
+        got = self._receive(sample, StateMsg, "state")
+        if got is None:
             return
-        except Exception as e:  # a Zenoh callback must not raise
-            self._reject("malformed", f"state: {type(e).__name__}: {e}")
-            return
+        vid, msg = got
         now = time.monotonic()
         with self._cond:
             if not self._accept("state", vid, msg, msg.t_s):
@@ -221,17 +241,10 @@ class FleetBus:
             self._cond.notify_all()
 
     def _on_log(self, sample: Any) -> None:
-        try:
-            vid = self._vehicle(sample, "log")
-            if vid is None:
-                return
-            msg = decode(sample.payload.to_bytes(), LogMsg, self.fleet)
-        except PayloadError as e:
-            self._reject(e.reason, f"log: {e}")
+        got = self._receive(sample, LogMsg, "log")
+        if got is None:
             return
-        except Exception as e:
-            self._reject("malformed", f"log: {type(e).__name__}: {e}")
-            return
+        vid, msg = got
         with self._cond:
             if not self._accept("log", vid, msg, float(msg.tick)):
                 return
@@ -246,14 +259,10 @@ class FleetBus:
             self._cond.notify_all()
 
     def _on_clock(self, sample: Any) -> None:
-        try:
-            msg = decode(sample.payload.to_bytes(), ClockMsg, self.fleet)
-        except PayloadError as e:
-            self._reject(e.reason, f"clock: {e}")
+        got = self._receive(sample, ClockMsg, "clock", keyed=False)
+        if got is None:
             return
-        except Exception as e:
-            self._reject("malformed", f"clock: {type(e).__name__}: {e}")
-            return
+        msg = got[1]
         with self._cond:
             last = self.clock
             if last is not None and msg.seq <= last.seq and not msg.stop:
@@ -263,23 +272,24 @@ class FleetBus:
             self.clock = msg
             self._cond.notify_all()
 
+    def _check_formation(self, msg: FormationMsg) -> None:
+        for f, sp in msg.setpoints.items():
+            if f not in self.vehicles:
+                raise PayloadError("vehicle", "setpoints", f, "a vehicle of the fleet")
+            try:
+                FormationSetpoint(*sp)
+            except InvalidValueError as e:
+                raise PayloadError(
+                    "malformed", f"setpoints.{f}.{e.field}", e.value, e.allowed
+                ) from None
+
     def _on_formation(self, sample: Any) -> None:
-        try:
-            msg = decode(sample.payload.to_bytes(), FormationMsg, self.fleet)
-            for f, sp in msg.setpoints.items():
-                if f not in self.vehicles:
-                    raise PayloadError("vehicle", "setpoints", f, "a vehicle of the fleet")
-                try:
-                    FormationSetpoint(*sp)
-                except InvalidValueError as e:
-                    raise PayloadError("malformed", f"setpoints.{f}.{e.field}", e.value,
-                                       e.allowed) from None  # fmt: skip
-        except PayloadError as e:
-            self._reject(e.reason, f"formation: {e}")
+        got = self._receive(
+            sample, FormationMsg, "formation", keyed=False, check=self._check_formation
+        )
+        if got is None:
             return
-        except Exception as e:
-            self._reject("malformed", f"formation: {type(e).__name__}: {e}")
-            return
+        msg = got[1]
         with self._cond:
             if self.formations and msg.seq <= self.formations[-1].seq:
                 self.rejected["replay"] += 1

@@ -1,11 +1,5 @@
-"""ArduPlane / ArduRover command semantics over a simulated airframe (no sockets here).
-
-Each emulator holds one vehicle's autopilot state: boot/initialisation (GPS fix, EKF,
-pre-arm), arming, flight mode, GUIDED targets, and the airframe it flies.  The server
-(:mod:`sim.sitl.server`) feeds it decoded MAVLink and reads telemetry from it.  Behaviour
-follows ArduPilot's source (GCS_Mavlink.cpp of Plane and Rover, Plane mode_guided /
-Attitude.cpp / altitude.cpp, Rover mode_guided, AP_Arming); see sim/sitl/API.md.
-"""
+"""What every firmware emulation shares: command results and ids, the decoded command, and
+the :class:`Emulator` base (clock, initialisation, arming, mode); see the package docs."""
 
 from __future__ import annotations
 
