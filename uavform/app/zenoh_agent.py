@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,6 +68,9 @@ from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario
 from uavform.supervision import LinkSample
 from uavform.types import FormationSetpoint, VehicleKind, VehicleState
+
+#: how many leader-state ages the statistics keep (memory bounded for long flights)
+LEADER_AGE_SAMPLES = 100_000
 
 
 class FleetStopped(KeyboardInterrupt):
@@ -168,7 +172,8 @@ class ZenohAgentClock:
         self.options = options
         self.stepped = options.clock == "stepped"
         self.leader_state: VehicleState | None = None
-        self.leader_ages: list[float] = []
+        #: the leader state's age at use, the last LEADER_AGE_SAMPLES ticks (percentiles)
+        self.leader_ages: deque[float] = deque(maxlen=LEADER_AGE_SAMPLES)
         self.link_sample: LinkSample | None = None
         self._last_msg: StateMsg | None = None
         self.seq = 0
@@ -271,15 +276,10 @@ class ZenohAgentClock:
         if wait_s > 0.0 and not bus.wait(sent, wait_s) and self.leader_state is None:
             raise LinkError(f"leader {lid}: no state on Zenoh within {wait_s:g} s")
         got = bus.visible(lid, t)
-        if got is None:
-            if self.leader_state is None:
-                raise LinkError(f"leader {lid}: no state on Zenoh")
-            msg = None
-        else:
-            msg = got[0]
-        if msg is None:  # nothing visible yet (all hidden by a fault): the last one known
-            assert self.leader_state is not None and self._last_msg is not None
-            msg = self._last_msg
+        # nothing visible (every state so far hidden by a fault): the last one known
+        msg = got[0] if got is not None else self._last_msg
+        if msg is None:
+            raise LinkError(f"leader {lid}: no state on Zenoh")
         age = t - msg.t_s
         self.leader_ages.append(age)
         present = lid in bus.alive or lid not in bus.seen_alive
