@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -379,3 +380,26 @@ def test_c3_pair_distributed_equals_the_in_process_mavlink_run(tmp_path):
     assert fly["final_range_error_m"] == pytest.approx(mav.final_range_error_m, abs=1e-6)
     assert fly["final_bearing_error_rad"] == pytest.approx(mav.final_bearing_error_rad, abs=1e-8)
     assert fly["min_range_m"] == pytest.approx(mav.min_range_m, abs=1e-6)
+
+
+def test_a_sibling_reattaches_to_the_successor(tmp_path):
+    """A V of three: the leader's agent killed at 60 s; "left" (its successor) flies the
+    leader's schedule, "right" re-attaches to "left" in its own slot re-expressed about it
+    (60 m at 3π/4 and 60 m at 5π/4 about the leader → 84.85 m at π/2 about "left")."""
+    out = tmp_path / "fly"
+    rc = main(["fly", "fleet/uav_vee3", "--clock", "stepped", "--speedup", "10", "--ideal",
+               "--kill-agent", "leader@60", "--keep-going",
+               "--out", str(out), "--no-plots", "--quiet"])  # fmt: skip
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["followers"]["left"]["events"] == {"link_lost": 1, "successor": 1}
+    assert s["followers"]["right"]["events"] == {"link_lost": 1, "reattached": 1}
+    sw = json.loads((out / "agents" / "right" / "summary.json").read_text())["supervision"]
+    assert [x["to"] for x in sw["right"]] == ["lost", "reattached"]
+    assert 60.0 <= sw["right"][1]["t_s"] <= 61.0
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        right = [r for r in csv.DictReader(fh) if r["vehicle"] == "right"]
+    last = right[-1]
+    assert last["leader"] == "left"
+    assert float(last["range_m"]) == pytest.approx(60.0 * math.sqrt(2.0), abs=0.1)
+    assert float(last["bearing_rad"]) == pytest.approx(math.pi / 2, abs=0.005)

@@ -172,6 +172,8 @@ class FollowerAgent:
         "setpoint_kind",
         "spec",
         "stats",
+        "successor",
+        "successor_setpoint",
         "sup_memory",
         "sup_settings",
         "switches",
@@ -185,6 +187,7 @@ class FollowerAgent:
         limits: VehicleLimits,
         own: VehicleState,
         leader_schedule: tuple[ScheduleSegment, ...] = (),
+        successor: FollowerSpec | None = None,
     ) -> None:
         self.spec = spec
         self.vid = spec.follower
@@ -209,6 +212,14 @@ class FollowerAgent:
         self.sup_settings = spec.supervision or SupervisorSettings()
         #: a successor flies this (its lost root's schedule) instead of the failsafe
         self.leader_schedule = leader_schedule if spec.successor else ()
+        #: a sibling of a successor: when the leader is lost it re-attaches to that successor
+        #: (its own slot about the lost leader, re-expressed about the successor's)
+        self.successor = (
+            successor.follower if successor is not None and not spec.successor else None
+        )
+        self.successor_setpoint = (
+            sibling_setpoint(spec.setpoint, successor.setpoint) if self.successor else None
+        )
         self.sup_memory = SupervisorMemory()
         self.link_mode = LinkMode.PRIMARY
         #: (t_s, from mode, to mode, reason) of every switch
@@ -331,6 +342,22 @@ class FollowerAgent:
         ev[name] = ev.get(name, 0) + 1
         if mode is LinkMode.LOST and self.leader_schedule:
             ev["successor"] = ev.get("successor", 0) + 1  # flies the lost root's schedule
+        if (
+            mode is LinkMode.LOST
+            and self.successor is not None
+            and self.successor_setpoint is not None
+            and self.leader != self.successor
+        ):
+            # re-attach to the lost leader's successor: a new leader and slot from the next
+            # update on (this one flies the failsafe), fresh memories (C3's tracker would
+            # see the jump), the new link supervised afresh
+            self.switches.append((t, "lost", "reattached", f"to successor {self.successor}"))
+            ev["reattached"] = ev.get("reattached", 0) + 1
+            self.leader = self.successor
+            self.memory = self.controller.reset()
+            if self.fallback is not None:
+                self.fallback_memory = self.fallback.reset()
+            self.sup_memory = SupervisorMemory()
 
     def _failsafe(self, t: float, st: VehicleState) -> tuple[HoldCommand, ControllerStep]:
         """Leader lost: keep the last speed and altitude, hold the heading (turn rate 0) —
@@ -424,6 +451,25 @@ class FollowerAgent:
             saturated_fraction=s["sat"] / max(1, s["n"]),
             events=dict(sorted(s["events"].items())),
         )
+
+
+def sibling_setpoint(
+    own: FormationSetpoint | LeaderFrameOffset, successor: FormationSetpoint | LeaderFrameOffset
+) -> FormationSetpoint | LeaderFrameOffset | None:
+    """A follower's slot about its leader's successor: both slots as offsets in the lost
+    leader's frame, their difference (the successor flies the leader's schedule, so its
+    frame is the leader's, shifted); as (l, η) when that is a valid (4.5) set point, else
+    as the offset (None if it is degenerate)."""
+    a = own.to_offset() if isinstance(own, FormationSetpoint) else own
+    b = successor.to_offset() if isinstance(successor, FormationSetpoint) else successor
+    fwd, right = a.forward_m - b.forward_m, a.right_m - b.right_m
+    if math.hypot(fwd, right) < 1e-6:
+        return None
+    off = LeaderFrameOffset(fwd, right, a.alt_offset_m - b.alt_offset_m)
+    try:
+        return off.to_setpoint()
+    except ValueError:  # ahead of the successor: only offset-based controllers fly it
+        return off
 
 
 def leader_row(

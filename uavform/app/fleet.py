@@ -114,6 +114,8 @@ def run_fleet(
     commands = {vid: initial_command(scenario, vid) for vid in scripted}
     next_segment = dict.fromkeys(scripted, 0)
     order = [v for v in scenario.graph.topological_order() if own is None or v in own]
+    #: lost-leader id -> the follower configured to take its place (uavform.supervision)
+    successors = {f.leader: f for f in scenario.followers if f.successor}
     report_every = max(1, n_steps // 200)
     #: a clock that sees links (Zenoh) reports each leader link's quality: supervision
     link_of: Callable[[str], LinkSample | None] | None = getattr(clock, "link", None)
@@ -131,8 +133,9 @@ def run_fleet(
                 if vid not in initial:
                     continue
                 agents[vid] = FollowerAgent(
-                    f, dt, limits[vid], initial[vid], scripted.get(f.leader, ())
-                )
+                    f, dt, limits[vid], initial[vid], scripted.get(f.leader, ()),
+                    successors.get(f.leader),
+                )  # fmt: skip
             fleet.initial_states.update(initial)
         for vid in order:
             veh = vehicles[vid]
@@ -166,6 +169,8 @@ def run_fleet(
             sp = setpoint_at(spec, t) if spec.setpoint_changes else spec.setpoint
             if setpoint_of is not None:
                 sp = setpoint_of(vid, t) or sp
+            if agent.leader != spec.leader and agent.successor_setpoint is not None:
+                sp = agent.successor_setpoint  # re-attached to the lost leader's successor
             if agent.due(k):
                 link = link_of(agent.leader) if link_of is not None else None
                 cmd, _ = agent.update(t, st, lst, sp, board, link)

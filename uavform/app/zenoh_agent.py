@@ -161,8 +161,15 @@ class ZenohAgentClock:
         board: PlanBoard,
         dt_s: float,
         options: AgentOptions,
+        successor: str | None = None,
     ) -> None:
         self.vid = vid
+        #: the vehicles whose states this agent reads: its leader and, for a sibling of a
+        #: successor, that successor (it re-attaches to it when the leader is lost)
+        self.watched = tuple(v for v in (leader, successor) if v is not None)
+        self.watched_states: dict[str, VehicleState] = {}
+        self.link_samples: dict[str, LinkSample] = {}
+        self._last_msgs: dict[str, StateMsg] = {}
         self.inner = inner
         self.bus = bus
         self.frame = frame
@@ -171,11 +178,8 @@ class ZenohAgentClock:
         self.dt_s = dt_s
         self.options = options
         self.stepped = options.clock == "stepped"
-        self.leader_state: VehicleState | None = None
         #: the leader state's age at use, the last LEADER_AGE_SAMPLES ticks (percentiles)
         self.leader_ages: deque[float] = deque(maxlen=LEADER_AGE_SAMPLES)
-        self.link_sample: LinkSample | None = None
-        self._last_msg: StateMsg | None = None
         self.seq = 0
 
     def start(self) -> float:
@@ -237,8 +241,8 @@ class ZenohAgentClock:
         t = k * self.dt_s
         st = self.inner.states[self.vid]
         self.bus.publish_state(self._state_msg(k, st))
-        if self.leader is not None:
-            self.leader_state = self._leader_at(k, t)
+        for lid in self.watched:
+            self.watched_states[lid] = self._leader_at(lid, k, t)
         return k
 
     def _kill_own_sitl(self) -> None:
@@ -260,9 +264,9 @@ class ZenohAgentClock:
             Plan(plan[0], plan[1], tuple(plan[2])) if plan else None,
         )  # fmt: skip
 
-    def _leader_at(self, k: int, t: float) -> VehicleState:
-        bus, lid = self.bus, self.leader
-        assert lid is not None
+    def _leader_at(self, lid: str, k: int, t: float) -> VehicleState:
+        bus = self.bus
+        known = lid in self.watched_states
         if self.stepped:  # the leader's tick-k state was sent (perhaps hidden by a fault),
             # or the leader is gone (its liveliness token with it)
             def sent() -> bool:
@@ -273,23 +277,25 @@ class ZenohAgentClock:
         else:  # real time: at the first tick, wait for the leader's first state
             sent = lambda: lid in bus.latest  # noqa: E731
             wait_s = self.options.leader_timeout_s / self.options.speedup if k == 0 else 0.0
-        if wait_s > 0.0 and not bus.wait(sent, wait_s) and self.leader_state is None:
+        if wait_s > 0.0 and not bus.wait(sent, wait_s) and not known:
             raise LinkError(f"leader {lid}: no state on Zenoh within {wait_s:g} s")
         got = bus.visible(lid, t)
+        last = self._last_msgs.get(lid)
         # nothing visible (every state so far hidden by a fault): the last one known
-        msg = got[0] if got is not None else self._last_msg
+        msg = got[0] if got is not None else last
         if msg is None:
             raise LinkError(f"leader {lid}: no state on Zenoh")
         age = t - msg.t_s
-        self.leader_ages.append(age)
+        if lid == self.leader:
+            self.leader_ages.append(age)
         present = lid in bus.alive or lid not in bus.seen_alive
-        self.link_sample = LinkSample(
+        self.link_samples[lid] = LinkSample(
             age_s=max(0.0, age),
-            fresh=self._last_msg is None or msg.seq != self._last_msg.seq,
+            fresh=last is None or msg.seq != last.seq,
             has_rates=msg.has_rates,
             present=present,
         )
-        self._last_msg = msg
+        self._last_msgs[lid] = msg
         if msg.plan is not None:
             p = msg.plan
             self.board.plans[lid] = (p.start_t_s, p.dt_s, p.inputs)
@@ -305,15 +311,16 @@ class ZenohAgentClock:
         return None
 
     def link(self, vid: str) -> LinkSample | None:
-        """The leader link's quality at this tick (the fleet loop's supervision input)."""
-        return self.link_sample if vid == self.leader else None
+        """The link to ``vid`` at this tick (the fleet loop's supervision input)."""
+        return self.link_samples.get(vid)
 
     def observe(self, vid: str, reference: bool) -> VehicleState:
         if vid == self.vid:
             return self.inner.states[vid]
-        if vid == self.leader and self.leader_state is not None:
-            return self.leader_state
-        raise LinkError(f"vehicle {vid}: not observed by {self.vid}'s agent")
+        st = self.watched_states.get(vid)
+        if st is None:
+            raise LinkError(f"vehicle {vid}: not observed by {self.vid}'s agent")
+        return st
 
     def end(self, k: int, last: bool) -> None:
         self.inner.end(k, last)
@@ -397,6 +404,12 @@ def run_agent(
     dt = scenario.dt_s
     spec = next((f for f in scenario.followers if f.follower == vid), None)
     leader = spec.leader if spec is not None else None
+    successor = next(
+        (f.follower for f in scenario.followers
+         if f.successor and f.leader == leader and f.follower != vid and spec is not None
+         and not spec.successor),
+        None,
+    )  # fmt: skip
     rows = [] if rows is None else rows
     lv: LinkedVehicle | None = None
     session = bus = None
@@ -408,7 +421,7 @@ def run_agent(
             bus = FleetBus(session, options.fleet, ids)
             bus.subscribe_clock()
             if leader is not None:
-                bus.subscribe_states([leader])
+                bus.subscribe_states([leader, successor] if successor else [leader])
                 bus.subscribe_presence()
                 bus.subscribe_formation()
                 if options.link_fault is not None:
@@ -424,7 +437,9 @@ def run_agent(
             scripted = {v.id: v.schedule for v in scenario.vehicles
                         if v.id not in {f.follower for f in scenario.followers}}  # fmt: skip
             board = PlanBoard(scripted)
-            clock = ZenohAgentClock(vid, inner, bus, lv.adapter.frame, leader, board, dt, options)
+            clock = ZenohAgentClock(
+                vid, inner, bus, lv.adapter.frame, leader, board, dt, options, successor
+            )
             bus.declare_alive(vid)
             say(f"{vid}: alive on fleet {options.fleet!r}, waiting for the fleet clock")
             clock.start()
