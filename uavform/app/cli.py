@@ -8,6 +8,7 @@
     uavform agent CONFIG --vehicle ID [--mavlink URL] [--zenoh-connect EP] [--clock ...]
     uavform fly CONFIG [--speedup X] [--clock realtime|stepped] [--out DIR]
     uavform router [--zenoh-listen EP]  (the distributed fleet: uavform.app.cli_fleet)
+    uavform campaign CONFIG --runs N --vary KEY=DIST ...  (Monte-Carlo, uavform.app.campaign)
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
 
 Exit codes: 0 success, 1 runtime failure, 2 bad input (one line naming the field, the
@@ -25,6 +26,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from uavform.app.cli_campaign import add_campaign_command
 from uavform.app.cli_fleet import add_fleet_commands
 from uavform.app.cli_support import (
     EXIT_BAD_INPUT,
@@ -196,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
         t.set_defaults(func=_cmd_sitl, sitl_run=sitl_cli.run)
 
     add_fleet_commands(sub)
+    add_campaign_command(sub)
 
     r = sub.add_parser("report", help="reproduce thesis tables")
     r.add_argument("which", choices=("thesis-tables",))
