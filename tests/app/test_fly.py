@@ -403,3 +403,25 @@ def test_a_sibling_reattaches_to_the_successor(tmp_path):
     assert last["leader"] == "left"
     assert float(last["range_m"]) == pytest.approx(60.0 * math.sqrt(2.0), abs=0.1)
     assert float(last["bearing_rad"]) == pytest.approx(math.pi / 2, abs=0.005)
+
+
+def test_monitor_keeps_the_rows_of_ticks_a_realtime_agent_skipped(tmp_path):
+    """A real-time agent may skip a tick: the monitor still logs every row it got, in tick
+    then fleet order, and the run's steps are the last tick logged (not the last complete)."""
+    from bridges.zenoh.payload import SCHEMA_VERSION, LogMsg
+    from uavform.app.agent import LOG_COLUMNS
+    from uavform.app.fly import FlyOptions, Monitor, fly_result
+
+    sc = config.load(config.resolve("fleet/c2_pair"))
+    rows: list = []
+    mon = Monitor(sc, sc.dt_s, rows)
+    blank = ("",) * (len(LOG_COLUMNS) - 2)
+    for vid, ticks in (("wing", (0, 1, 3)), ("leader", (0, 1, 2, 3))):
+        for k in ticks:
+            mon.on_log(LogMsg(SCHEMA_VERSION, "f", vid, k, k, (k * sc.dt_s, vid, *blank)))
+    assert mon.complete_ticks == 2 and len(rows) == 4  # ticks 0 and 1, both vehicles
+    mon.flush()
+    assert [(r[1], round(r[0] / sc.dt_s)) for r in rows[4:]] == [
+        ("leader", 2), ("leader", 3), ("wing", 3)]  # fmt: skip
+    res = fly_result(sc, rows, tmp_path, {"monitor": mon}, FlyOptions(), "f", "complete")
+    assert res.steps == 3

@@ -386,7 +386,9 @@ def fly_result(
                 "exit_code": state.get("exit_codes", {}).get(v.id),
             }
     monitor = state.get("monitor")
-    steps = max(0, (monitor.complete_ticks if monitor else 0) - 1)
+    # the last tick any vehicle logged (a real-time agent may skip ticks: then some ticks
+    # are not complete, but the run went on to this one)
+    steps = max(monitor.latest_tick.values(), default=0) if monitor else 0
     extra = {
         "via": "zenoh",
         "fleet": fleet,
