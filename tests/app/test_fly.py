@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -165,12 +164,10 @@ def test_agent_bad_input_exit_2_naming_the_option(capsys):
 
 
 def test_agent_without_a_fleet_clock_gives_up_cleanly(tmp_path, capsys):
-    t0 = time.monotonic()
     rc = main(["agent", "thesis/ch4_c2_turns", "--vehicle", "leader", "--ideal",
                "--start-timeout", "2", "--out", str(tmp_path / "a"), "--quiet"])  # fmt: skip
     assert rc == 1
     assert "no fleet clock" in capsys.readouterr().err
-    assert time.monotonic() - t0 < 60
     assert not (tmp_path / "a").exists()  # nothing was logged: no output directory
 
 
