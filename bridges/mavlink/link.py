@@ -174,6 +174,10 @@ class MavlinkLink:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.last_heartbeat_local_s: float | None = None
+        #: liveness judged by the caller (a stepped SITL: its barrier and its process), not
+        #: by wall time since the last HEARTBEAT — between steps the vehicle's clock stands
+        #: still for as long as the caller takes
+        self.externally_paced = False
         self.link_lost = threading.Event()
         self.messages_received = 0
         self.bad_packets = 0
@@ -228,7 +232,9 @@ class MavlinkLink:
     @property
     def link_alive(self) -> bool:
         t = self.last_heartbeat_local_s
-        return t is not None and time.monotonic() - t < self.config.heartbeat_timeout_s
+        if t is None:
+            return False
+        return self.externally_paced or time.monotonic() - t < self.config.heartbeat_timeout_s
 
     def note_alive(self) -> None:
         """Count the vehicle as heard from now (a stepped SITL's end-of-step barrier is its

@@ -213,8 +213,10 @@ class SteppedSitlClock(_PacedClock):
                 raise LinkError(f"vehicle {vid}: the stepped clock needs a spawned SITL")
             lv.adapter.link.add_listener(self._listener(vid))
             # the loop sends every tick; a wall-clock re-send would land in a step at a
-            # moment that depends on the machine's load
+            # moment that depends on the machine's load — and a tick that waits long for a
+            # leader must not count the (frozen) vehicle as lost and drop its command
             lv.adapter.pause_stream()
+            lv.adapter.link.externally_paced = True
 
     def _listener(self, vid: str):
         def on_message(msg: Any, _local_s: float) -> None:  # reader thread
