@@ -206,13 +206,21 @@ def test_five_uav_chain_holds_its_shape(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "complete"
     assert set(s["followers"]) == {"w1", "w2", "w3", "w4"}
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        late = [r for r in csv.DictReader(fh) if float(r["t_s"]) >= 150.0]
     for vid, f in s["followers"].items():
-        # w1, w2 settle as in lockstep; w3, w4 (3 and 4 hops down) keep a small oscillation
-        # on the SITL plane's GUIDED heading loop — the in-process MAVLink run shows the
-        # same (measured: w3 0.4-0.8 m, w4 1.7 m / 0.04-0.06 rad at 200 s, run to run)
-        tight = vid in ("w1", "w2")
-        assert abs(f["final_range_error_m"]) < (0.05 if tight else 3.0), vid  # of 60 m
-        assert abs(f["final_bearing_error_rad"]) < (0.005 if tight else 0.1), vid
+        # w1, w2 settle as in lockstep; w3, w4 (3 and 4 hops down) keep an oscillation on the
+        # SITL plane's GUIDED heading loop — the in-process MAVLink run shows the same.
+        # Measured over the last 50 s: w3 ≤ 1.2 m / 0.017 rad, w4 ≤ 4.9 m / 0.13 rad (w4's
+        # phase at 200 s varies run to run: 0.7-3.5 m); bounds: w3 10 %, w4 1/6 of 60 m
+        if vid in ("w1", "w2"):
+            assert abs(f["final_range_error_m"]) < 0.05, vid
+            assert abs(f["final_bearing_error_rad"]) < 0.005, vid
+        else:
+            mine = [r for r in late if r["vehicle"] == vid]
+            lim_m, lim_rad = (6.0, 0.1) if vid == "w3" else (10.0, 0.25)
+            assert max(abs(float(r["range_error_m"])) for r in mine) < lim_m, vid
+            assert max(abs(float(r["bearing_error_rad"])) for r in mine) < lim_rad, vid
         assert f["min_range_m"] > 40.0, vid
         assert s["agents"][vid]["zenoh"]["received"]["state"] == 4001, vid
 

@@ -62,6 +62,9 @@ from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import Scenario
 from uavform.types import VehicleKind
 
+#: tries at spawning the agent's SITL (a free port can be taken by a concurrent spawn)
+SPAWN_ATTEMPTS = 3
+
 
 def check_agent_run(scenario: Scenario, speedup: float) -> tuple[Scenario, str | None]:
     """The scenario as an agent runs it (control period raised for MAVLink, with the note),
@@ -109,18 +112,28 @@ def _connect_vehicle(
             ad.close()
             raise LinkError(f"vehicle {v.id} ({url}): bring-up failed: {e}") from e
         return lv
-    port = free_udp_port()
-    proc = SitlProcess(v.id, sitl_argv(v, port, 1, options.home, options.speedup,
-                                       not options.realistic))  # fmt: skip
+    firmware = "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover"
+    deadline = time.monotonic() + options.startup_timeout_s
+    for attempt in range(SPAWN_ATTEMPTS):
+        # another agent starting at the same moment may take the free port first: the SITL
+        # then exits at 'start' (it binds then) — try again on another port
+        port = free_udp_port()
+        proc = SitlProcess(v.id, sitl_argv(v, port, 1, options.home, options.speedup,
+                                           not options.realistic))  # fmt: skip
+        try:
+            proc.read_line("uavform sitl: ready", deadline)
+            proc.say("start")
+            proc.read_line("uavform sitl:", deadline)
+        except LinkError:
+            proc.stop()
+            if attempt + 1 < SPAWN_ATTEMPTS and time.monotonic() < deadline:
+                continue
+            raise
+        break
     try:
-        firmware = "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover"
         ad = make_adapter(v, f"udpout:127.0.0.1:{port}", 1, home, options.speedup,
                           options.realistic, firmware)  # fmt: skip
         lv = LinkedVehicle(v, ad, proc, 1)
-        deadline = time.monotonic() + options.startup_timeout_s
-        proc.read_line("uavform sitl: ready", deadline)
-        proc.say("start")
-        proc.read_line("uavform sitl:", deadline)
         bring_up_spawned([lv], deadline)
     except BaseException:
         proc.stop()
