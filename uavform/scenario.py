@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 from uavform.errors import ConfigError, InvalidValueError
@@ -74,6 +75,14 @@ class MavlinkSpec:
             raise InvalidValueError("takeoff_alt_m", self.takeoff_alt_m, "a number > 0")
 
 
+class AirframeModel(Enum):
+    """What flies a lockstep vehicle: the holding-mode model (4.2)-(4.3), or a JSBSim
+    aircraft under uavform's own holding-mode autopilot (sim.jsbsim)."""
+
+    HOLDING = "holding"
+    JSBSIM = "jsbsim"
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
     id: str
@@ -83,6 +92,10 @@ class VehicleSpec:
     autopilot: HoldingParams
     schedule: tuple[ScheduleSegment, ...] = ()
     mavlink: MavlinkSpec | None = None
+    model: AirframeModel = AirframeModel.HOLDING
+    #: the validated ``sim.jsbsim.JsbsimSettings`` of a ``model = "jsbsim"`` vehicle (the
+    #: application layer builds it: the core does not import sim)
+    jsbsim: Any = None
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from uavform.errors import ConfigError, InvalidValueError
 from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
 from uavform.scenario import (
+    AirframeModel,
     ControllerSpec,
     FollowerSpec,
     InitialSpec,
@@ -147,7 +148,9 @@ def _join(path: str, key: str) -> str:
 # scenario schema
 
 _SCENARIO_KEYS = {"name", "description", "duration_s", "control_period_s", "integrator_substeps"}
-_VEHICLE_KEYS = {"id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink"}
+_VEHICLE_KEYS = {
+    "id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink", "model", "jsbsim"
+}  # fmt: skip
 #: firmwares that fly each vehicle kind (an external ``mavlink`` vehicle)
 _KIND_FIRMWARES = {
     VehicleKind.FIXED_WING: ("arduplane", "px4"),
@@ -158,7 +161,7 @@ _FOLLOWER_KEYS = {
     "successor",
 }  # fmt: skip
 _CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
-_TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh"}
+_TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh", "wind"}
 #: a run's log beyond this many rows is refused (log.csv ≈ 250 bytes a row: 5 GB); rows
 #: are streamed to disk past uavform.app.outputs.IN_MEMORY_ROWS, so memory stays bounded
 MAX_LOG_ROWS = 20_000_000
@@ -189,6 +192,47 @@ def _setpoint(data: Any, path: str) -> FormationSetpoint | LeaderFrameOffset:
 
 def _vehicle_path(i: int, v: Mapping[str, Any]) -> str:
     return f"vehicles.{v['id']}" if isinstance(v.get("id"), str) else f"vehicles.{i}"
+
+
+def _jsbsim_settings(
+    v: Mapping[str, Any],
+    kind: VehicleKind,
+    initial: InitialSpec,
+    sched: tuple[ScheduleSegment, ...],
+    wind: Any,
+    index: int,
+    path: str,
+) -> Any:
+    """The validated JSBSim settings of a ``model = "jsbsim"`` vehicle (checked here, before
+    any simulation time is spent: aircraft, gains, limits, wind, the initial flight)."""
+    from sim.jsbsim import JsbsimSettings, Wind
+
+    if kind is not VehicleKind.FIXED_WING:
+        raise ConfigError(f"{path}.model", "jsbsim", 'kind = "fixed_wing" (a JSBSim aircraft)')
+    settings = build(JsbsimSettings, v.get("jsbsim", {}), f"{path}.jsbsim", exclude=("wind",))
+    if wind is not None:
+        w = build(Wind, wind, "wind")
+        # each aircraft meets its own turbulence: the seed is offset by the vehicle's index
+        w = dataclasses.replace(w, seed=(w.seed + index) % 2**31)
+        settings = dataclasses.replace(settings, wind=w)
+    defaults, _, air = settings.resolved()
+    if initial.speed_mps < air.min_airspeed_mps:
+        raise ConfigError(
+            f"{path}.initial.speed_mps",
+            initial.speed_mps,
+            f">= the {settings.aircraft}'s lowest hold speed {air.min_airspeed_mps:g} m/s "
+            f"(stall {defaults.stall_speed_mps:g} m/s; {path}.jsbsim.limits.min_airspeed_mps)",
+        )
+    if initial.alt_m < 30.0:
+        raise ConfigError(f"{path}.initial.alt_m", initial.alt_m, ">= 30 m above home (air start)")
+    for j, seg in enumerate(sched):
+        if seg.set_heading_rad is not None:
+            raise ConfigError(
+                f"{path}.schedule.{j}.set_heading_rad",
+                seg.set_heading_rad,
+                "absent: a JSBSim aircraft cannot be re-oriented instantly",
+            )
+    return settings
 
 
 def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
@@ -273,7 +317,17 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
                     link.firmware,
                     f"for kind {kind.value!r}: " + " | ".join(_KIND_FIRMWARES[kind]),
                 )
-        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched, link))
+        model = _convert(AirframeModel, v.get("model", "holding"), f"{path}.model")
+        jsb = None
+        if model is AirframeModel.JSBSIM:
+            jsb = _jsbsim_settings(v, kind, initial, sched, data.get("wind"), i, path)
+        elif "jsbsim" in v:
+            raise ConfigError(f"{path}.jsbsim", v["jsbsim"], 'only with model = "jsbsim"')
+        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched, link, model, jsb))
+    if "wind" in data and not any(v.model is AirframeModel.JSBSIM for v in vehicles):
+        raise ConfigError(
+            "wind", data["wind"], 'a [wind] only where some vehicle has model = "jsbsim"'
+        )
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
         raise ConfigError("vehicles.id", ids, "unique vehicle ids")

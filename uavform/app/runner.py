@@ -12,13 +12,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sim.vehicle import InitialState, SimVehicle
 from uavform.app.agent import LOG_COLUMNS, FollowerSummary
 from uavform.app.fleet import FleetRun, run_fleet
-from uavform.scenario import Scenario, VehicleSpec
+from uavform.errors import InvalidValueError
+from uavform.scenario import AirframeModel, Scenario, VehicleSpec
 from uavform.types import VehicleState
+
+if TYPE_CHECKING:
+    from sim.jsbsim import JsbsimVehicle
 
 
 @dataclass
@@ -53,16 +57,21 @@ class RunResult:
         }
 
 
-def make_vehicle(v: VehicleSpec, dt_s: float, substeps: int) -> SimVehicle:
+def make_vehicle(v: VehicleSpec, dt_s: float, substeps: int) -> SimVehicle | JsbsimVehicle:
+    """The lockstep vehicle of a spec: the holding-mode model, or a trimmed JSBSim aircraft
+    under our autopilot (raises ``InvalidValueError`` if it cannot be trimmed)."""
     i = v.initial
-    return SimVehicle(
-        v.kind,
-        InitialState(i.north_m, i.east_m, i.alt_m, i.heading_rad, i.speed_mps, i.turn_rate_rad_s),
-        v.limits,
-        v.autopilot,
-        dt_s,
-        substeps,
+    initial = InitialState(
+        i.north_m, i.east_m, i.alt_m, i.heading_rad, i.speed_mps, i.turn_rate_rad_s
     )
+    if v.model is AirframeModel.JSBSIM:
+        from sim.jsbsim import JsbsimVehicle
+
+        try:
+            return JsbsimVehicle(initial, v.limits, v.jsbsim, dt_s)
+        except InvalidValueError as e:
+            raise e.at(f"vehicles.{v.id}") from None
+    return SimVehicle(v.kind, initial, v.limits, v.autopilot, dt_s, substeps)
 
 
 class LockstepClock:

@@ -1,0 +1,271 @@
+"""Our holding-mode autopilot on an airframe's control surfaces (the lower layer of Ch. 4).
+
+It turns a :class:`~uavform.types.HoldCommand` — airspeed, turn rate, altitude — into
+aileron, elevator, rudder and throttle, the way a small-UAV autopilot does:
+
+* **turn-rate hold** as a coordinated turn: bank φ_c = atan(ω_c·V/g) plus a PI trim on the
+  turn-rate error, clipped to the bank limit; ailerons close a PID on bank (roll-rate
+  damping), the rudder drives the sideslip to zero (turn coordination);
+* **altitude hold**: the altitude reference slews toward h_c within the climb/sink limits
+  (the same governor as the first-order model of (4.3)); altitude error → climb-rate
+  demand → flight-path angle → pitch (PI, turn lift compensation) → elevator (PID on pitch);
+* **speed hold**: throttle PI on the total-energy rate error — the airspeed error plus the
+  climb-rate deficit weighted g/V — with a climb feed-forward (the pitch coupling: a climb
+  costs power, a sinking aircraft needs power even at its speed target); the speed floor
+  rises with the bank (√n, the turn's load factor), and below the floor the climb demand
+  is cut so the energy goes to speed first (stall protection).
+
+Every integrator stops while its output is saturated in the direction of the error
+(conditional integration: anti-wind-up).  Pure computation: :meth:`HoldAutopilotLaw.step`
+takes a sample and returns surfaces; the law's own memory (integrators, altitude
+reference) is its only state, cleared by :meth:`reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from uavform.errors import InvalidValueError
+from uavform.types import HoldCommand, require_finite
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotGains:
+    """Loop gains of the holding-mode autopilot (SI, radians).  The defaults are tuned on
+    JSBSim's J3Cub at 20-35 m/s (bank loop ≈ 1 s, speed steps settle in 4-16 s, altitude
+    steps of 15 m in 7-9 s); :mod:`sim.jsbsim.aircraft` holds per-airframe values."""
+
+    # turn-rate → bank
+    turn_p_rad_per_rad_s: float = 0.3
+    turn_i_rad_per_rad: float = 0.3
+    # bank → aileron
+    bank_p_per_rad: float = 4.0
+    bank_i_per_rad_s: float = 0.5
+    roll_rate_d_per_rad_s: float = 0.1
+    # sideslip → rudder (coordination) and yaw-rate damping
+    sideslip_p_per_rad: float = 2.0
+    sideslip_i_per_rad_s: float = 0.0
+    yaw_damper_per_rad_s: float = 1.5
+    # altitude → climb rate
+    alt_p_per_s: float = 0.5
+    # climb rate → pitch
+    climb_p_rad_per_mps: float = 0.08
+    climb_i_rad_per_m: float = 0.03
+    # pitch → elevator
+    pitch_p_per_rad: float = 3.0
+    pitch_rate_d_per_rad_s: float = 0.6
+    pitch_i_per_rad_s: float = 1.0
+    # airspeed → throttle
+    speed_p_per_mps: float = 0.4
+    speed_i_per_m: float = 0.05
+    climb_throttle_ff_per_mps: float = 0.03
+    # extra pitch per unit of (1/cos φ − 1): the lift a banked turn needs
+    turn_pitch_ff_rad: float = 0.1
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        for name in self.__slots__:
+            if getattr(self, name) < 0.0:
+                raise InvalidValueError(name, getattr(self, name), ">= 0")
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeLimits:
+    """What the autopilot never asks of the airframe."""
+
+    bank_limit_rad: float = math.radians(30.0)
+    min_airspeed_mps: float = 20.0  # the lowest speed hold (≥ 1.2 × stall)
+    max_airspeed_mps: float = 35.0
+    max_climb_rate_mps: float = 3.0
+    max_sink_rate_mps: float = 3.0
+    max_pitch_rad: float = math.radians(15.0)
+    #: the bank command slews at most this fast (no overshoot past the limit on reversals)
+    bank_slew_rad_s: float = math.radians(25.0)
+    min_pitch_rad: float = math.radians(-15.0)
+    min_throttle: float = 0.0
+    max_throttle: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if not 0.0 < self.bank_limit_rad < math.radians(70.0):
+            raise InvalidValueError("bank_limit_rad", self.bank_limit_rad, "within (0, 70°)")
+        if not 0.0 < self.min_airspeed_mps < self.max_airspeed_mps:
+            raise InvalidValueError(
+                "max_airspeed_mps", self.max_airspeed_mps, "> min_airspeed_mps > 0"
+            )
+        for name in ("max_climb_rate_mps", "max_sink_rate_mps", "max_pitch_rad", "bank_slew_rad_s"):
+            if not getattr(self, name) > 0.0:
+                raise InvalidValueError(name, getattr(self, name), "> 0")
+        if not self.min_pitch_rad < 0.0:
+            raise InvalidValueError("min_pitch_rad", self.min_pitch_rad, "< 0")
+        if not 0.0 <= self.min_throttle < self.max_throttle <= 1.0:
+            raise InvalidValueError("max_throttle", self.max_throttle, "in (min_throttle, 1]")
+
+    def max_turn_rate_rad_s(self, airspeed_mps: float) -> float:
+        """The bank-limited turn rate g·tan φ_max / V."""
+        return GRAVITY_MPS2 * math.tan(self.bank_limit_rad) / max(airspeed_mps, 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeSample:
+    """What the autopilot's sensors give it (body rates p, q, r; Euler angles; air data)."""
+
+    airspeed_mps: float
+    alt_m: float
+    climb_rate_mps: float
+    roll_rad: float
+    pitch_rad: float
+    roll_rate_rad_s: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    heading_rate_rad_s: float  # ψ̇ = (q sin φ + r cos φ) / cos θ
+    sideslip_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Surfaces:
+    """Normalised surface and throttle commands (JSBSim's fcs/*-cmd-norm conventions:
+    aileron +1 rolls right, elevator −1 pitches up, rudder +1 yaws left)."""
+
+    aileron: float
+    elevator: float
+    rudder: float
+    throttle: float
+    #: diagnostics: the demands the surfaces serve
+    bank_cmd_rad: float = 0.0
+    pitch_cmd_rad: float = 0.0
+    climb_cmd_mps: float = 0.0
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class HoldAutopilotLaw:
+    """Speed, turn-rate and altitude hold on surfaces (module doc).  ``trim`` is the
+    trimmed throttle, pitch and elevator the integrators start from (bumpless)."""
+
+    __slots__ = (
+        "_alt_ref",
+        "_bank",
+        "_i_bank",
+        "_i_climb",
+        "_i_pitch",
+        "_i_slip",
+        "_i_speed",
+        "_i_turn",
+        "_trim",
+        "gains",
+        "limits",
+    )
+
+    def __init__(
+        self,
+        gains: AutopilotGains,
+        limits: AirframeLimits,
+        trim_throttle: float,
+        trim_pitch_rad: float,
+        trim_elevator: float,
+    ) -> None:
+        self.gains = gains
+        self.limits = limits
+        self._trim = (trim_throttle, trim_pitch_rad, trim_elevator)
+        self.reset(None)
+
+    def reset(self, alt_m: float | None) -> None:
+        """Clear the memory: integrators at trim, altitude reference at ``alt_m``."""
+        thr, pitch, _ = self._trim
+        self._i_turn = 0.0
+        self._i_bank = 0.0
+        self._i_slip = 0.0
+        self._i_pitch = 0.0
+        self._i_climb = pitch  # the pitch of level flight at trim
+        self._i_speed = thr
+        self._alt_ref = alt_m
+        self._bank: float | None = None
+
+    @property
+    def alt_ref_m(self) -> float | None:
+        return self._alt_ref
+
+    def step(self, dt_s: float, s: AirframeSample, cmd: HoldCommand) -> Surfaces:
+        """One autopilot update over ``dt_s`` (the FDM period)."""
+        g, lim = self.gains, self.limits
+        v = max(s.airspeed_mps, 1.0)
+        # --- speed target: never below the stall margin, which a bank raises by √n
+        # (n = 1/cos φ: the load factor of a level turn)
+        floor = lim.min_airspeed_mps / math.sqrt(max(math.cos(s.roll_rad), 0.5))
+        v_c = _clip(cmd.speed_mps, min(floor, lim.max_airspeed_mps), lim.max_airspeed_mps)
+        # --- altitude governor → climb-rate demand
+        if self._alt_ref is None:
+            self._alt_ref = s.alt_m
+        step = _clip(cmd.alt_m - self._alt_ref, -lim.max_sink_rate_mps * dt_s,
+                     lim.max_climb_rate_mps * dt_s)  # fmt: skip
+        self._alt_ref += step
+        ref_rate = step / dt_s
+        climb_c = _clip(g.alt_p_per_s * (self._alt_ref - s.alt_m) + ref_rate,
+                        -lim.max_sink_rate_mps, lim.max_climb_rate_mps)  # fmt: skip
+        # stall protection: below the (unbanked) speed floor, trade height for speed
+        if v < lim.min_airspeed_mps:
+            climb_c = min(climb_c, -0.5 * (lim.min_airspeed_mps - v))
+        # --- climb rate → pitch (PI), lift compensation in a bank
+        e_climb = climb_c - s.climb_rate_mps
+        gamma_c = math.asin(_clip(climb_c / v, -0.5, 0.5))
+        cos_phi = max(math.cos(s.roll_rad), 0.5)
+        lift_ff = g.turn_pitch_ff_rad * (1.0 / cos_phi - 1.0)
+        pitch_c = gamma_c + self._i_climb + g.climb_p_rad_per_mps * e_climb + lift_ff
+        pitch_sat = _clip(pitch_c, lim.min_pitch_rad, lim.max_pitch_rad)
+        if pitch_sat == pitch_c or (pitch_c > pitch_sat) != (e_climb > 0.0):
+            self._i_climb += g.climb_i_rad_per_m * e_climb * dt_s
+        pitch_c = pitch_sat
+        # --- pitch → elevator (PID; elevator −1 = nose up)
+        e_pitch = pitch_c - s.pitch_rad
+        elev = self._trim[2] - (
+            g.pitch_p_per_rad * e_pitch
+            - g.pitch_rate_d_per_rad_s * s.pitch_rate_rad_s
+            + self._i_pitch
+        )
+        elevator = _clip(elev, -1.0, 1.0)
+        if elevator == elev:
+            self._i_pitch = _clip(self._i_pitch + g.pitch_i_per_rad_s * e_pitch * dt_s, -0.5, 0.5)
+        # --- throttle on the specific total-energy rate error (TECS-like): the speed error
+        # plus the climb-rate deficit weighted g/V, so a sinking aircraft adds power even
+        # when it is at or above its speed target (PI + climb feed-forward)
+        e_v = (v_c - v) + (GRAVITY_MPS2 / v) * e_climb
+        thr = self._i_speed + g.speed_p_per_mps * e_v + g.climb_throttle_ff_per_mps * climb_c
+        thr_sat = _clip(thr, lim.min_throttle, lim.max_throttle)
+        if thr_sat == thr or (thr > thr_sat) != (e_v > 0.0):
+            self._i_speed += g.speed_i_per_m * e_v * dt_s
+        # --- turn rate → bank (coordinated-turn feed-forward + PI)
+        w_c = cmd.turn_rate_rad_s
+        w_max = lim.max_turn_rate_rad_s(v)
+        w_c = _clip(w_c, -w_max, w_max)
+        e_w = w_c - s.heading_rate_rad_s
+        bank = math.atan(w_c * v / GRAVITY_MPS2) + g.turn_p_rad_per_rad_s * e_w + self._i_turn
+        bank_sat = _clip(bank, -lim.bank_limit_rad, lim.bank_limit_rad)
+        if bank_sat == bank or (bank > bank_sat) != (e_w > 0.0):
+            self._i_turn = _clip(self._i_turn + g.turn_i_rad_per_rad * e_w * dt_s, -0.2, 0.2)
+        slew = lim.bank_slew_rad_s * dt_s
+        prev = s.roll_rad if self._bank is None else self._bank
+        bank_sat = _clip(bank_sat, prev - slew, prev + slew)
+        self._bank = bank_sat
+        # --- bank → aileron (PID, roll-rate damping)
+        e_phi = bank_sat - s.roll_rad
+        ail = g.bank_p_per_rad * e_phi + self._i_bank - g.roll_rate_d_per_rad_s * s.roll_rate_rad_s
+        aileron = _clip(ail, -1.0, 1.0)
+        # the bank integrator trims small errors only (not the transient of a reversal)
+        if abs(e_phi) < 0.1 and (aileron == ail or (ail > aileron) != (e_phi > 0.0)):
+            self._i_bank = _clip(self._i_bank + g.bank_i_per_rad_s * e_phi * dt_s, -0.3, 0.3)
+        # --- sideslip → rudder (β > 0: nose left of the airflow, rudder −: yaw right)
+        r_ref = w_c * math.cos(s.roll_rad)
+        rud = g.yaw_damper_per_rad_s * (s.yaw_rate_rad_s - r_ref) - (
+            g.sideslip_p_per_rad * s.sideslip_rad + self._i_slip
+        )
+        rudder = _clip(rud, -1.0, 1.0)
+        if rudder == rud:
+            self._i_slip = _clip(self._i_slip + g.sideslip_i_per_rad_s * s.sideslip_rad * dt_s,
+                                 -0.5, 0.5)  # fmt: skip
+        return Surfaces(aileron, elevator, rudder, thr_sat, bank_sat, pitch_c, climb_c)

@@ -1,0 +1,267 @@
+"""One JSBSim flight-dynamics model: loaded, placed in the local frame, trimmed, stepped.
+
+Units at the edge: JSBSim speaks feet, ft/s and degrees; everything that leaves this module
+is SI and radians.  Positions: JSBSim integrates on the WGS-84 ellipsoid; the local frame
+is the tangent-plane NED about the fleet's home (``north_m``, ``east_m``) with ``alt_m`` =
+height above home (the frame of :class:`~uavform.types.VehicleState`).  The initial
+position is placed with pymap3d; the per-step geodetic → local conversion is the same
+WGS-84 algebra evaluated with precomputed home terms (a pymap3d call per step would cost
+more than the FDM step; tests check both agree to < 1 mm).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from enum import Enum
+
+import jsbsim
+import pymap3d
+
+from sim.jsbsim.autopilot import AirframeSample, Surfaces
+from uavform.errors import InvalidValueError
+from uavform.types import GeoPoint, require_finite
+
+FT_M = 0.3048
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+class TrimError(InvalidValueError):
+    """The FDM could not be trimmed at the requested flight condition."""
+
+
+class Turbulence(Enum):
+    """JSBSim's MIL-F-8785C (Dryden) turbulence, by intensity (wind at 20 ft AGL and the
+    probability-of-exceedance index of the standard)."""
+
+    NONE = "none"
+    LIGHT = "light"
+    MODERATE = "moderate"
+    SEVERE = "severe"
+
+
+#: intensity → (wind speed at 20 ft AGL, m/s; probability-of-exceedance index)
+_TURBULENCE = {
+    Turbulence.LIGHT: (7.7, 3),  # 15 kt
+    Turbulence.MODERATE: (15.4, 4),  # 30 kt
+    Turbulence.SEVERE: (23.2, 6),  # 45 kt
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Wind:
+    """Steady wind (the velocity of the air, NED, m/s) and turbulence."""
+
+    north_mps: float = 0.0
+    east_mps: float = 0.0
+    down_mps: float = 0.0
+    turbulence: Turbulence = Turbulence.NONE
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        require_finite(self)
+        if math.hypot(self.north_mps, self.east_mps, self.down_mps) > 30.0:
+            raise InvalidValueError(
+                "wind", (self.north_mps, self.east_mps, self.down_mps), "a wind of at most 30 m/s"
+            )
+        if not 0 <= self.seed < 2**31:
+            raise InvalidValueError("wind.seed", self.seed, "an integer in [0, 2^31)")
+
+
+CALM = Wind()
+
+
+def available_aircraft() -> tuple[str, ...]:
+    """The aircraft the installed JSBSim bundles."""
+    root = os.path.join(jsbsim.get_default_root_dir(), "aircraft")
+    return tuple(
+        sorted(d for d in os.listdir(root) if os.path.isfile(os.path.join(root, d, d + ".xml")))
+    )
+
+
+class _Geodesy:
+    """WGS-84 geodetic → tangent-plane (north, east) about home, fast scalar form."""
+
+    __slots__ = ("_r", "_x0")
+
+    def __init__(self, home: GeoPoint) -> None:
+        lat0, lon0 = math.radians(home.lat_deg), math.radians(home.lon_deg)
+        self._x0 = _ecef(lat0, lon0, home.alt_amsl_m)
+        sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+        self._r = ((-sl * co, -sl * so, cl), (-so, co, 0.0))
+
+    def north_east(self, lat_rad: float, lon_rad: float, alt_m: float) -> tuple[float, float]:
+        x, y, z = _ecef(lat_rad, lon_rad, alt_m)
+        x0, y0, z0 = self._x0
+        dx, dy, dz = x - x0, y - y0, z - z0
+        (a, b, c), (d, e, f) = self._r
+        return a * dx + b * dy + c * dz, d * dx + e * dy + f * dz
+
+
+def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    s = math.sin(lat)
+    n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s * s)
+    c = math.cos(lat)
+    return ((n + alt) * c * math.cos(lon), (n + alt) * c * math.sin(lon),
+            (n * (1.0 - _WGS84_E2) + alt) * s)  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Trim:
+    """The trimmed flight condition the autopilot starts from."""
+
+    throttle: float
+    pitch_rad: float
+    elevator: float
+    alpha_rad: float
+
+
+_SAMPLE = {
+    "vt": "velocities/vt-fps",
+    "vn": "velocities/v-north-fps",
+    "ve": "velocities/v-east-fps",
+    "vd": "velocities/v-down-fps",
+    "lat": "position/lat-geod-rad",
+    "lon": "position/long-gc-rad",
+    "alt": "position/geod-alt-ft",
+    "agl": "position/h-agl-ft",
+    "phi": "attitude/phi-rad",
+    "theta": "attitude/theta-rad",
+    "psi": "attitude/psi-rad",
+    "p": "velocities/p-rad_sec",
+    "q": "velocities/q-rad_sec",
+    "r": "velocities/r-rad_sec",
+    "psidot": "velocities/psidot-rad_sec",
+    "beta": "aero/beta-rad",
+    "alpha": "aero/alpha-rad",
+}
+_COMMANDS = {
+    "aileron": "fcs/aileron-cmd-norm",
+    "elevator": "fcs/elevator-cmd-norm",
+    "rudder": "fcs/rudder-cmd-norm",
+    "throttle": "fcs/throttle-cmd-norm",
+}
+
+
+class JsbsimAircraft:
+    """A JSBSim FDM at ``dt_s`` about ``home``; ``initialise`` places and trims it."""
+
+    def __init__(self, aircraft: str, dt_s: float, home: GeoPoint, wind: Wind = CALM) -> None:
+        if aircraft not in available_aircraft():
+            raise InvalidValueError(
+                "aircraft",
+                aircraft,
+                "an aircraft JSBSim bundles: " + ", ".join(available_aircraft()),
+            )
+        if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.01 + 1e-12):
+            raise InvalidValueError("fdm_dt_s", dt_s, "in (0, 0.01] s (an FDM rate ≥ 100 Hz)")
+        self.aircraft = aircraft
+        self.dt_s = dt_s
+        self.home = home
+        self.wind = wind
+        self._geo = _Geodesy(home)
+        fdm = jsbsim.FGFDMExec(None)
+        fdm.set_debug_level(0)
+        fdm.disable_output()
+        if not fdm.load_model(aircraft):
+            raise InvalidValueError("aircraft", aircraft, "a model JSBSim can load")
+        fdm.set_dt(dt_s)
+        self.fdm = fdm
+        pm = fdm.get_property_manager()
+        self._n = {k: pm.get_node(v, False) for k, v in _SAMPLE.items()}
+        self._c = {k: pm.get_node(v, False) for k, v in _COMMANDS.items()}
+        self._read = tuple(self._n[k].get_double_value for k in _SAMPLE)
+        self._set = tuple(self._c[k].set_double_value for k in _COMMANDS)
+        self._run = fdm.run
+        self.trim: Trim | None = None
+
+    def initialise(
+        self, north_m: float, east_m: float, alt_m: float, heading_rad: float, airspeed_mps: float
+    ) -> Trim:
+        """Place the aircraft (local frame), wings level at ``airspeed_mps``, trim it.
+
+        Raises :class:`TrimError` when JSBSim cannot trim there (e.g. below the stall)."""
+        f = self.fdm
+        h = self.home
+        lat, lon, alt_amsl = pymap3d.ned2geodetic(
+            north_m, east_m, -alt_m, h.lat_deg, h.lon_deg, h.alt_amsl_m
+        )
+        alt_amsl = h.alt_amsl_m + alt_m  # height above home, not the tangent plane's up
+        f["ic/lat-geod-deg"] = float(lat)
+        f["ic/long-gc-deg"] = float(lon)
+        f["ic/terrain-elevation-ft"] = h.alt_amsl_m / FT_M
+        f["ic/h-sl-ft"] = alt_amsl / FT_M
+        f["ic/psi-true-deg"] = math.degrees(heading_rad)
+        f["ic/vt-fps"] = airspeed_mps / FT_M
+        f["ic/gamma-deg"] = 0.0
+        f["ic/phi-deg"] = 0.0
+        w = self.wind
+        f["propulsion/set-running"] = -1
+        if not f.run_ic():
+            raise TrimError("initial", (north_m, east_m, alt_m), "a state JSBSim can initialise")
+        try:
+            f["simulation/do_simple_trim"] = 1  # full longitudinal + lateral trim
+        except jsbsim.TrimFailureError:
+            raise TrimError(
+                "initial.speed_mps",
+                airspeed_mps,
+                f"a speed the {self.aircraft} can be trimmed at in level flight "
+                "(above its stall speed, within its power)",
+            ) from None
+        # the air moves from here on (the initial conditions and the trim reset it): the
+        # aircraft keeps its airspeed and heading, its ground velocity takes the wind
+        f["atmosphere/wind-north-fps"] = w.north_mps / FT_M
+        f["atmosphere/wind-east-fps"] = w.east_mps / FT_M
+        f["atmosphere/wind-down-fps"] = w.down_mps / FT_M
+        if w.turbulence is not Turbulence.NONE:
+            speed, index = _TURBULENCE[w.turbulence]
+            f["simulation/randomseed"] = w.seed
+            f["atmosphere/turb-type"] = 3  # MIL-F-8785C Dryden
+            f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = speed / FT_M
+            f["atmosphere/turbulence/milspec/severity"] = index
+        self.trim = Trim(
+            f["fcs/throttle-cmd-norm"],
+            f["attitude/theta-rad"],
+            f["fcs/elevator-cmd-norm"] + f["fcs/pitch-trim-cmd-norm"],
+            f["aero/alpha-rad"],
+        )
+        # our autopilot flies the surfaces from here: the trim offset moves into its state
+        f["fcs/pitch-trim-cmd-norm"] = 0.0
+        self.command(Surfaces(f["fcs/aileron-cmd-norm"], self.trim.elevator,
+                              f["fcs/rudder-cmd-norm"], self.trim.throttle))  # fmt: skip
+        return self.trim
+
+    def command(self, s: Surfaces) -> None:
+        a, e, r, t = self._set
+        a(s.aileron)
+        e(s.elevator)
+        r(s.rudder)
+        t(s.throttle)
+
+    def run(self) -> None:
+        """One FDM step of ``dt_s``."""
+        self._run()
+
+    def raw(self) -> tuple[float, ...]:
+        """The sampled properties, in the order of ``_SAMPLE`` (JSBSim units)."""
+        return tuple(r() for r in self._read)
+
+    @staticmethod
+    def airframe_sample(raw: tuple[float, ...], home_alt_amsl_m: float) -> AirframeSample:
+        vt, _vn, _ve, vd, _lat, _lon, alt, _agl, phi, theta, _psi, p, q, r, psidot, beta, _a = raw
+        return AirframeSample(
+            vt * FT_M, alt * FT_M - home_alt_amsl_m, -vd * FT_M,
+            phi, theta, p, q, r, psidot, beta,
+        )  # fmt: skip
+
+    def local(self, raw: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+        """(north_m, east_m, alt_m above home, v_north, v_east, v_down in m/s)."""
+        _vt, vn, ve, vd, lat, lon, alt, *_ = raw
+        alt_m = alt * FT_M
+        n, e = self._geo.north_east(lat, lon, alt_m)
+        return n, e, alt_m - self.home.alt_amsl_m, vn * FT_M, ve * FT_M, vd * FT_M
+
+    def height_agl_m(self) -> float:
+        return self._n["agl"].get_double_value() * FT_M

@@ -1,0 +1,196 @@
+"""A JSBSim aircraft under our holding-mode autopilot, as a
+:class:`~uavform.autopilot.HoldingAutopilot` advanced in lockstep.
+
+Each control period the vehicle runs ``fdm_steps`` FDM steps; the autopilot law
+(:mod:`sim.jsbsim.autopilot`) runs at every FDM step.  What it reports is ground
+referenced, like a GNSS-aided autopilot: ``speed_mps`` is the ground speed, ``heading_rad``
+the course over ground, ``turn_rate_rad_s`` the course rate (differenced over the last FDM
+step); V̇ and ω̇ are differenced over the last control period.  In still air course =
+heading and ground speed = true airspeed; in wind the autopilot still holds *airspeed* and
+*heading rate* (as real ones do) and the controllers see the difference as a disturbance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from sim.jsbsim.aircraft import AircraftDefaults, defaults_for
+from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw, Surfaces
+from sim.jsbsim.fdm import CALM, JsbsimAircraft, Wind
+from sim.vehicle import InitialState
+from uavform.autopilot import AutopilotMode
+from uavform.errors import InvalidValueError
+from uavform.types import (
+    NO_SATURATION,
+    GeoPoint,
+    HoldCommand,
+    Saturation,
+    VehicleLimits,
+    VehicleState,
+    wrap_pi,
+)
+
+#: the home of a lockstep JSBSim run when the scenario names none (the SITL's default)
+DEFAULT_HOME = GeoPoint(-35.363262, 149.165237, 584.0)
+MIN_FDM_RATE_HZ = 100.0
+
+
+@dataclass(frozen=True)
+class JsbsimSettings:
+    """A JSBSim vehicle: the aircraft, its FDM rate floor, autopilot gains and limits (None:
+    the aircraft's defaults, :mod:`sim.jsbsim.aircraft`), the air it flies in."""
+
+    aircraft: str = "J3Cub"
+    min_fdm_rate_hz: float = MIN_FDM_RATE_HZ
+    gains: AutopilotGains | None = None
+    limits: AirframeLimits | None = None
+    wind: Wind = field(default_factory=lambda: CALM)
+
+    def __post_init__(self) -> None:
+        defaults_for(self.aircraft)  # an aircraft with autopilot defaults
+        if not (math.isfinite(self.min_fdm_rate_hz) and 100.0 <= self.min_fdm_rate_hz <= 2000.0):
+            raise InvalidValueError("min_fdm_rate_hz", self.min_fdm_rate_hz, "within [100, 2000]")
+
+    def resolved(self) -> tuple[AircraftDefaults, AutopilotGains, AirframeLimits]:
+        d = defaults_for(self.aircraft)
+        return d, self.gains or d.gains, self.limits or d.limits
+
+
+def fdm_steps(control_dt_s: float, min_rate_hz: float) -> int:
+    """FDM steps per control period: the fewest that reach ``min_rate_hz``."""
+    return max(1, math.ceil(control_dt_s * min_rate_hz - 1e-9))
+
+
+class JsbsimVehicle:
+    """A trimmed JSBSim aircraft flown by :class:`HoldAutopilotLaw` (module doc).
+
+    ``limits`` are the hold limits the command is clipped to (speed range, |ω|, climb and
+    sink); the autopilot's own airframe limits (bank, stall margin, pitch) apply inside."""
+
+    def __init__(
+        self,
+        initial: InitialState,
+        limits: VehicleLimits,
+        settings: JsbsimSettings,
+        dt_s: float,
+        home: GeoPoint = DEFAULT_HOME,
+        t0_s: float = 0.0,
+    ) -> None:
+        defaults, gains, air = settings.resolved()
+        if initial.speed_mps < air.min_airspeed_mps:
+            raise InvalidValueError(
+                "initial.speed_mps",
+                initial.speed_mps,
+                f">= the {settings.aircraft}'s lowest hold speed {air.min_airspeed_mps:g} m/s "
+                f"(stall {defaults.stall_speed_mps:g} m/s)",
+            )
+        if initial.alt_m < 30.0:
+            raise InvalidValueError(
+                "initial.alt_m", initial.alt_m, ">= 30 m above home (air start)"
+            )
+        # the hold limits never exceed what the airframe's autopilot will fly
+        self.limits = limits
+        self.airframe_limits = replace(
+            air,
+            min_airspeed_mps=max(air.min_airspeed_mps, limits.min_speed_mps),
+            max_airspeed_mps=min(air.max_airspeed_mps, limits.max_speed_mps),
+            max_climb_rate_mps=min(air.max_climb_rate_mps, limits.max_climb_rate_mps),
+            max_sink_rate_mps=min(air.max_sink_rate_mps, limits.max_sink_rate_mps),
+        )
+        self.settings = settings
+        self.dt_s = dt_s
+        self.steps = fdm_steps(dt_s, settings.min_fdm_rate_hz)
+        self.fdm_dt_s = dt_s / self.steps
+        self.home = home
+        self.air = JsbsimAircraft(settings.aircraft, self.fdm_dt_s, home, settings.wind)
+        self.trim = self.air.initialise(
+            initial.north_m, initial.east_m, initial.alt_m, initial.heading_rad, initial.speed_mps
+        )
+        self.law = HoldAutopilotLaw(
+            gains, self.airframe_limits, self.trim.throttle, self.trim.pitch_rad, self.trim.elevator
+        )
+        self.law.reset(initial.alt_m)
+        self._t0_s = t0_s
+        self._k = 0
+        self.t_s = t0_s
+        self._cmd = HoldCommand(initial.speed_mps, 0.0, initial.alt_m)
+        self.last_saturation = NO_SATURATION
+        self.surfaces = Surfaces(0.0, self.trim.elevator, 0.0, self.trim.throttle)
+        self._raw = self.air.raw()
+        self._course_rate = 0.0
+        self._prev = (initial.speed_mps, 0.0)  # (V, ω) at the previous control instant
+        self._state: VehicleState | None = None
+        self._crashed = False
+
+    # -- HoldingAutopilot -----------------------------------------------------------
+    @property
+    def mode(self) -> AutopilotMode:
+        return AutopilotMode.FAILSAFE if self._crashed else AutopilotMode.HOLD
+
+    @property
+    def link_alive(self) -> bool:
+        return True
+
+    def send(self, cmd: HoldCommand) -> Saturation:
+        clipped, sat = self.limits.clamp(cmd)
+        self._cmd = clipped
+        self.last_saturation = sat
+        return sat
+
+    @property
+    def command(self) -> HoldCommand:
+        return self._cmd
+
+    def reference_state(self) -> VehicleState:
+        """A scripted JSBSim leader publishes what it flies (its channels have lag)."""
+        return self.latest_state()
+
+    def latest_state(self) -> VehicleState:
+        if self._state is None:
+            n, e, alt, vn, ve, vd = self.air.local(self._raw)
+            v = math.hypot(vn, ve)
+            w = self._course_rate
+            v0, w0 = self._prev
+            dt = self.dt_s
+            vdot, wdot = ((v - v0) / dt, (w - w0) / dt) if self._k else (0.0, 0.0)
+            self._state = VehicleState(
+                self.t_s, n, e, alt, math.atan2(ve, vn), v, w, -vd, vdot, wdot
+            )
+        return self._state
+
+    # -- lockstep -----------------------------------------------------------------
+    def advance(self) -> None:
+        """Advance one control period: ``steps`` FDM steps, the autopilot at each."""
+        if self._crashed:
+            raise InvalidValueError(
+                "vehicle", self.settings.aircraft, "an aircraft that has not hit the ground"
+            )
+        st = self.latest_state()
+        self._prev = (st.speed_mps, st.turn_rate_rad_s)
+        air, law, cmd, h = self.air, self.law, self._cmd, self.home.alt_amsl_m
+        dt = self.fdm_dt_s
+        raw = self._raw
+        for _ in range(self.steps):
+            s = air.airframe_sample(raw, h)
+            surf = law.step(dt, s, cmd)
+            air.command(surf)
+            air.run()
+            prev = raw
+            raw = air.raw()
+        self.surfaces = surf
+        self._raw = raw
+        # course rate over the last FDM step
+        c1 = math.atan2(raw[2], raw[1])
+        c0 = math.atan2(prev[2], prev[1])
+        self._course_rate = wrap_pi(c1 - c0) / dt
+        self._k += 1
+        self.t_s = self._t0_s + self._k * self.dt_s
+        self._state = None
+        if raw[7] <= 0.0:  # h_agl
+            self._crashed = True
+
+    def attitude(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) in radians, for plots and telemetry."""
+        r = self._raw
+        return r[8], r[9], wrap_pi(r[10])

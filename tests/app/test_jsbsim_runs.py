@@ -1,0 +1,95 @@
+"""Formations on JSBSim aircraft through ``uavform simulate`` (configs/jsbsim), and the
+JSBSim-specific bad input: refused with exit 2 before any simulation time is spent."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from uavform.app import config
+from uavform.app.cli import main
+
+pytestmark = pytest.mark.jsbsim
+
+CFG = config.resolve("jsbsim/j3cub_c2_turns")
+
+
+@pytest.mark.slow
+def test_c2_formation_on_jsbsim_converges(tmp_path):
+    """§4.4.2's C2 on two J3Cubs (scaled turns, docs/jsbsim.md): the follower acquires the
+    slot, holds it through the three 0.05 rad/s turns and ends in it.  Measured: final
+    |e_l| 0.06 m, |e_η| 0.0003 rad; worst after 100 s 27 m / 0.19 rad (at turn onsets)."""
+    out = tmp_path / "run"
+    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    wing = json.loads((out / "summary.json").read_text())["followers"]["wing"]
+    assert abs(wing["final_range_error_m"]) < 1.0
+    assert abs(wing["final_bearing_error_rad"]) < 0.01
+    with (out / "log.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["vehicle"] == "wing"]
+    late = [r for r in rows if float(r["t_s"]) > 100.0]
+    assert max(abs(float(r["range_error_m"])) for r in late) < 40.0
+    assert max(abs(float(r["bearing_error_rad"])) for r in late) < 0.3
+    # commands stay within the follower's limits, and nothing is NaN
+    assert all(20.0 <= float(r["cmd_speed_mps"]) <= 35.0 for r in rows)
+    assert all(abs(float(r["cmd_turn_rate_rad_s"])) <= 0.2 + 1e-12 for r in rows)
+
+
+BAD = [
+    ("unknown aircraft", ["--set", "vehicles.wing.jsbsim.aircraft=Spitfire"],
+     "vehicles.wing.jsbsim.aircraft"),
+    ("below stall", ["--set", "vehicles.wing.initial.speed_mps=15.0",
+                     "--set", "vehicles.wing.limits.min_speed_mps=12.0"],
+     "vehicles.wing.initial.speed_mps"),
+    ("fdm rate", ["--set", "vehicles.wing.jsbsim.min_fdm_rate_hz=20.0"],
+     "vehicles.wing.jsbsim.min_fdm_rate_hz"),
+    ("bad gain", ["--set", "vehicles.wing.jsbsim.gains.bank_p_per_rad=-1.0"],
+     "vehicles.wing.jsbsim.gains.bank_p_per_rad"),
+    ("unknown gain", ["--set", "vehicles.wing.jsbsim.gains.bank_gain=1.0"],
+     "vehicles.wing.jsbsim.gains.bank_gain"),
+    ("bad model", ["--set", "vehicles.wing.model=xplane"], "vehicles.wing.model"),
+    ("air start", ["--set", "vehicles.wing.initial.alt_m=5.0"], "vehicles.wing.initial.alt_m"),
+    ("wind", ["--set", "wind.north_mps=50.0"], "wind"),
+    ("turbulence", ["--set", "wind.turbulence=storm"], "wind.turbulence"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("what", "args", "field"), BAD, ids=[b[0] for b in BAD])
+def test_bad_jsbsim_input_exit_2_before_any_output(tmp_path, capsys, what, args, field):
+    out = tmp_path / "run"
+    code = main(["simulate", str(CFG), "--out", str(out), "--quiet", *args])
+    assert code == 2, what
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("uavform: error: ") and field in err, err
+    assert not out.exists()
+
+
+def test_untrimmable_aircraft_exit_2_names_the_speed(tmp_path, capsys):
+    """A speed the airframe cannot be trimmed at (below its stall, the floor lowered by the
+    user) fails at bring-up with the trim's message, before the run starts."""
+    out = tmp_path / "run"
+    args = ["--set", "vehicles.wing.initial.speed_mps=13.0",
+            "--set", "vehicles.wing.limits.min_speed_mps=12.0",
+            "--set", "vehicles.wing.jsbsim.limits.min_airspeed_mps=12.0"]  # fmt: skip
+    code = main(["simulate", str(CFG), "--out", str(out), "--quiet", *args])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "vehicles.wing.initial.speed_mps" in err and "trimmed" in err, err
+
+
+def test_wind_on_a_scenario_without_jsbsim_is_refused():
+    data = config.load_dict(config.resolve("thesis/ch4_c2_turns"))
+    data["wind"] = {"east_mps": 5.0}
+    with pytest.raises(config.ConfigError) as err:
+        config.scenario_from_dict(data)
+    assert err.value.field == "wind"
+
+
+def test_jsbsim_table_needs_the_jsbsim_model():
+    data = config.load_dict(CFG)
+    data["vehicles"][1]["model"] = "holding"
+    with pytest.raises(config.ConfigError) as err:
+        config.scenario_from_dict(data)
+    assert err.value.field == "vehicles.wing.jsbsim"

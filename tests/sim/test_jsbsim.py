@@ -1,0 +1,223 @@
+"""JSBSim aircraft under our holding-mode autopilot (sim/jsbsim): holds, limits, frames,
+bad input.  Every figure is on vehicle time (lockstep), never wall time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymap3d
+import pytest
+
+from sim.jsbsim import (
+    DEFAULT_HOME,
+    AirframeLimits,
+    JsbsimSettings,
+    JsbsimVehicle,
+    TrimError,
+    Turbulence,
+    Wind,
+    fdm_steps,
+)
+from sim.jsbsim.fdm import _Geodesy
+from sim.vehicle import InitialState
+from uavform.errors import InvalidValueError
+from uavform.types import HoldCommand, VehicleLimits, wrap_pi
+
+pytestmark = pytest.mark.jsbsim
+
+LIM = VehicleLimits(20.0, 35.0, 0.5, 1.5, 3.0)
+DT = 0.05
+
+
+def _fly(plan, t_end_s, *, settings=None, v0=25.0, alt0=300.0, dt=DT):
+    """Fly a command plan [(t_s, HoldCommand)]; returns the vehicle and rows of
+    (t, V, ω, alt, roll, airspeed, course)."""
+    init = InitialState(0.0, 0.0, alt0, 0.5, v0)
+    veh = JsbsimVehicle(init, LIM, settings or JsbsimSettings(), dt)
+    rows, i = [], 0
+    while veh.t_s < t_end_s - 1e-9:
+        while i + 1 < len(plan) and veh.t_s >= plan[i + 1][0] - 1e-9:
+            i += 1
+        veh.send(plan[i][1])
+        veh.advance()
+        s = veh.latest_state()
+        roll, _, _ = veh.attitude()
+        rows.append((s.t_s, s.speed_mps, s.turn_rate_rad_s, s.alt_m, roll, veh._raw[0] * 0.3048,
+                     s.heading_rad))  # fmt: skip
+    return veh, np.array(rows)
+
+
+def _window(a, t0, t1):
+    return a[(a[:, 0] >= t0) & (a[:, 0] <= t1)]
+
+
+def test_trimmed_start_holds_its_flight():
+    veh, a = _fly([(0.0, HoldCommand(25.0, 0.0, 300.0))], 20.0)
+    assert np.abs(a[:, 1] - 25.0).max() < 0.1
+    assert np.abs(a[:, 2]).max() < 0.005
+    assert np.abs(a[:, 3] - 300.0).max() < 0.3
+    # the start is where it was asked, in the local frame about home
+    assert veh.trim.throttle > 0.0
+
+
+def test_speed_turn_and_altitude_steps_are_held():
+    plan = [
+        (0.0, HoldCommand(25.0, 0.0, 300.0)),
+        (5.0, HoldCommand(28.0, 0.0, 300.0)),
+        (30.0, HoldCommand(28.0, 0.1, 300.0)),
+        (55.0, HoldCommand(25.0, 0.0, 315.0)),
+    ]
+    _, a = _fly(plan, 90.0)
+    assert abs(_window(a, 22.0, 30.0)[:, 1].mean() - 28.0) < 0.3  # speed step settled
+    w = _window(a, 42.0, 55.0)
+    assert abs(w[:, 2].mean() - 0.1) < 0.005 and w[:, 2].std() < 0.005  # turn-rate hold
+    assert np.abs(_window(a, 30.0, 55.0)[:, 3] - 300.0).max() < 3.0  # altitude kept in the turn
+    assert abs(_window(a, 80.0, 90.0)[:, 3].mean() - 315.0) < 1.0  # altitude step
+    assert abs(_window(a, 80.0, 90.0)[:, 1].mean() - 25.0) < 0.5
+
+
+def test_saturated_commands_never_stall_never_overbank_bounded_height_loss():
+    """Max-rate turns both ways at the lowest speed, then a dive-and-slow demand: the bank
+    overshoots its 30° limit by at most 6° on a full-rate reversal (measured 5.3°, at the
+    reversal only), airspeed never falls below the stall, and the height lost in the
+    max-rate turns stays under 3 m (measured < 1 m)."""
+    lim = AirframeLimits()
+    plan = [
+        (0.0, HoldCommand(20.0, 0.5, 300.0)),
+        (30.0, HoldCommand(20.0, -0.5, 300.0)),
+        (60.0, HoldCommand(10.0, 0.5, 250.0)),  # below every limit: clipped
+    ]
+    veh, a = _fly(plan, 90.0)
+    stall = 17.0
+    assert np.abs(a[:, 4]).max() <= lim.bank_limit_rad + math.radians(6.0)
+    assert np.abs(_window(a, 10.0, 30.0)[:, 4]).max() <= lim.bank_limit_rad + math.radians(1.0)
+    assert a[:, 5].min() > stall
+    assert 300.0 - _window(a, 0.0, 60.0)[:, 3].min() < 3.0
+    # a turn at the bank limit turns at about g·tan(φmax)/V
+    w = _window(a, 15.0, 30.0)[:, 2].mean()
+    assert w == pytest.approx(lim.max_turn_rate_rad_s(20.0), rel=0.1)
+    assert veh.command.speed_mps == 20.0  # the hold limits clipped the 10 m/s demand
+
+
+def test_reported_state_is_kinematically_consistent():
+    """Position differences match V·[cos ψ, sin ψ] and heading differences match ω: the
+    state the controllers see obeys (4.2)."""
+    plan = [(0.0, HoldCommand(25.0, 0.08, 300.0)), (20.0, HoldCommand(30.0, -0.05, 300.0))]
+    veh = JsbsimVehicle(InitialState(0.0, 0.0, 300.0, 0.0, 25.0), LIM, JsbsimSettings(), DT)
+    states = []
+    i = 0
+    while veh.t_s < 40.0:
+        while i + 1 < len(plan) and veh.t_s >= plan[i + 1][0]:
+            i += 1
+        veh.send(plan[i][1])
+        veh.advance()
+        states.append(veh.latest_state())
+    n = np.array([s.north_m for s in states])
+    e = np.array([s.east_m for s in states])
+    v = np.array([s.speed_mps for s in states])
+    psi = np.unwrap([s.heading_rad for s in states])
+    w = np.array([s.turn_rate_rad_s for s in states])
+    vm, pm = 0.5 * (v[1:] + v[:-1]), 0.5 * (psi[1:] + psi[:-1])
+    assert np.abs(np.diff(n) / DT - vm * np.cos(pm)).max() < 0.02
+    assert np.abs(np.diff(e) / DT - vm * np.sin(pm)).max() < 0.02
+    assert np.abs(np.diff(psi) / DT - 0.5 * (w[1:] + w[:-1])).max() < 0.01
+
+
+def test_fast_geodesy_matches_pymap3d():
+    geo = _Geodesy(DEFAULT_HOME)
+    h = DEFAULT_HOME
+    for n, e, up in [(0.0, 0.0, 0.0), (1500.0, -800.0, 300.0), (-5000.0, 4000.0, 1000.0)]:
+        lat, lon, alt = pymap3d.ned2geodetic(n, e, -up, h.lat_deg, h.lon_deg, h.alt_amsl_m)
+        got = geo.north_east(math.radians(lat), math.radians(lon), alt)
+        assert got == pytest.approx((n, e), abs=1e-3)
+
+
+def test_initial_position_and_heading_in_the_local_frame():
+    init = InitialState(150.0, 20.0, 900.0, math.pi, 28.0)
+    s = JsbsimVehicle(init, LIM, JsbsimSettings(), DT).latest_state()
+    assert (s.north_m, s.east_m) == pytest.approx((150.0, 20.0), abs=0.05)
+    assert s.alt_m == pytest.approx(900.0, abs=0.05)
+    assert abs(wrap_pi(s.heading_rad - math.pi)) < 0.01
+    assert s.speed_mps == pytest.approx(28.0, abs=0.05)
+
+
+def test_fdm_rate_is_at_least_100_hz_and_divides_the_period():
+    assert fdm_steps(0.05, 100.0) == 5
+    assert fdm_steps(0.01, 100.0) == 1
+    assert fdm_steps(0.1, 120.0) == 12
+    assert fdm_steps(0.03, 100.0) == 3
+    veh = JsbsimVehicle(InitialState(0, 0, 300, 0, 25), LIM, JsbsimSettings(), 0.03)
+    assert veh.fdm_dt_s == pytest.approx(0.01)
+
+
+def test_steady_wind_gives_a_bounded_drift_the_autopilot_holds_airspeed():
+    """A 5 m/s wind from the west: ground speed = airspeed + tailwind on an eastbound
+    course, the airspeed hold holds airspeed."""
+    wind = Wind(north_mps=0.0, east_mps=5.0)
+    veh = JsbsimVehicle(
+        InitialState(0.0, 0.0, 300.0, math.pi / 2, 25.0), LIM, JsbsimSettings(wind=wind), DT
+    )
+    for _ in range(round(20.0 / DT)):
+        veh.send(HoldCommand(25.0, 0.0, 300.0))
+        veh.advance()
+    s = veh.latest_state()
+    assert veh._raw[0] * 0.3048 == pytest.approx(25.0, abs=0.3)  # airspeed held
+    assert s.speed_mps == pytest.approx(30.0, abs=0.5)  # ground speed with the tailwind
+
+
+def test_turbulence_is_reproducible_from_its_seed():
+    def run(seed):
+        w = Wind(turbulence=Turbulence.MODERATE, seed=seed)
+        veh = JsbsimVehicle(InitialState(0, 0, 300, 0, 25), LIM, JsbsimSettings(wind=w), DT)
+        for _ in range(100):
+            veh.send(HoldCommand(25.0, 0.0, 300.0))
+            veh.advance()
+        return veh.latest_state()
+
+    a, b, c = run(1), run(1), run(2)
+    assert a == b
+    assert (a.north_m, a.east_m, a.alt_m) != (c.north_m, c.east_m, c.alt_m)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"settings": JsbsimSettings(), "v0": 18.0}, "initial.speed_mps"),  # below the hold floor
+        (
+            {"settings": JsbsimSettings(limits=AirframeLimits(min_airspeed_mps=12.0)), "v0": 14.0},
+            "initial.speed_mps",
+        ),
+        ({"settings": JsbsimSettings(), "alt0": 10.0}, "initial.alt_m"),
+    ],
+)
+def test_bad_initial_flight_is_refused_before_any_time(kwargs, field):
+    with pytest.raises(InvalidValueError) as err:
+        _fly([(0.0, HoldCommand(25.0, 0.0, 300.0))], 0.05, **kwargs)
+    assert err.value.field == field
+
+
+def test_untrimmable_speed_raises_trim_error():
+    """Below the stall the trim fails: the error names the initial speed."""
+    lim = AirframeLimits(min_airspeed_mps=10.0)
+    with pytest.raises(TrimError) as err:
+        JsbsimVehicle(
+            InitialState(0, 0, 300, 0, 12.0),
+            VehicleLimits(10.0, 35.0),
+            JsbsimSettings(limits=lim),
+            DT,
+        )
+    assert err.value.field == "initial.speed_mps"
+
+
+def test_unknown_aircraft_and_bad_settings_name_the_field():
+    with pytest.raises(InvalidValueError) as err:
+        JsbsimSettings(aircraft="Spitfire")
+    assert err.value.field == "aircraft" and "J3Cub" in err.value.allowed
+    with pytest.raises(InvalidValueError) as err:
+        JsbsimSettings(min_fdm_rate_hz=50.0)
+    assert err.value.field == "min_fdm_rate_hz"
+    with pytest.raises(InvalidValueError):
+        AirframeLimits(bank_limit_rad=math.radians(80.0))
+    with pytest.raises(InvalidValueError):
+        Wind(north_mps=40.0)
