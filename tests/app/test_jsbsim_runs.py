@@ -20,7 +20,7 @@ CFG = config.resolve("jsbsim/j3cub_c2_turns")
 def test_c2_formation_on_jsbsim_converges(tmp_path):
     """§4.4.2's C2 on two J3Cubs (scaled turns, docs/jsbsim.md): the follower acquires the
     slot, holds it through the three 0.05 rad/s turns and ends in it.  Measured: final
-    |e_l| 0.06 m, |e_η| 0.0003 rad; worst after 100 s 27 m / 0.19 rad (at turn onsets)."""
+    |e_l| 0.06 m, |e_η| 0.0003 rad; worst after 100 s 29 m / 0.22 rad (at turn onsets)."""
     out = tmp_path / "run"
     assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots"]) == 0
     wing = json.loads((out / "summary.json").read_text())["followers"]["wing"]

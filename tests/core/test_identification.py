@@ -17,7 +17,6 @@ from uavform.errors import InvalidValueError
 from uavform.identification import (
     GRAVITY_MPS2,
     Channel,
-    StepPlan,
     StepRecord,
     fit_altitude,
     fit_first_order,
@@ -26,6 +25,7 @@ from uavform.identification import (
     turn_rate_limit,
 )
 from uavform.models import HoldingParams
+from uavform.step_plan import StepPlan
 from uavform.types import HoldCommand, VehicleKind, VehicleLimits
 
 DT = 0.05
