@@ -13,8 +13,10 @@ from typing import Any
 
 from uavform.errors import ConfigError, InvalidValueError
 from uavform.geometry import Edge, FormationGraph
+from uavform.governor import GovernorSettings
 from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
+from uavform.shaping import ShapingSettings
 from uavform.supervision import SupervisorSettings
 from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
 
@@ -96,6 +98,8 @@ class VehicleSpec:
     #: the validated ``sim.jsbsim.JsbsimSettings`` of a ``model = "jsbsim"`` vehicle (the
     #: application layer builds it: the core does not import sim)
     jsbsim: Any = None
+    #: a scripted vehicle's manoeuvres slewed so its followers can fly them (uavform.shaping)
+    shaping: ShapingSettings = field(default_factory=ShapingSettings)
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,8 @@ class ControllerSpec:
     settings: Any
     period_s: float
     hold: HoldMappingSettings = field(default_factory=HoldMappingSettings)
+    #: the reference governor on the set point (uavform.governor); off by default
+    governor: GovernorSettings = field(default_factory=GovernorSettings)
 
 
 @dataclass(frozen=True)

@@ -16,22 +16,35 @@ pytestmark = pytest.mark.jsbsim
 CFG = config.resolve("jsbsim/j3cub_c2_turns")
 
 
+#: (config, final |e_l| m, final |e_η| rad, |e_l| after 100 s, |e_η| after 100 s): bounds
+#: set with margin over the measured (C1 0.40 m / 0.004 rad final, 15 m / 0.18 rad worst;
+#: C2 0.00 m / 0.0002, 1.6 m / 0.015; C3 2.4 m / 0.053, 30 m / 0.12 — docs/jsbsim.md)
+FORMATIONS = [
+    ("jsbsim/j3cub_c1_turns", 2.0, 0.02, 25.0, 0.25),
+    ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 4.0, 0.03),
+    ("jsbsim/j3cub_c3_turns", 5.0, 0.1, 45.0, 0.2),
+]
+
+
 @pytest.mark.slow
-def test_c2_formation_on_jsbsim_converges(tmp_path):
-    """§4.4.2's C2 on two J3Cubs (scaled turns, docs/jsbsim.md): the follower acquires the
-    slot, holds it through the three 0.05 rad/s turns and ends in it.  Measured: final
-    |e_l| 0.06 m, |e_η| 0.0003 rad; worst after 100 s 29 m / 0.22 rad (at turn onsets)."""
+@pytest.mark.parametrize(
+    ("name", "fl", "fb", "ml", "mb"), FORMATIONS, ids=[f[0] for f in FORMATIONS]
+)
+def test_formation_on_jsbsim(tmp_path, name, fl, fb, ml, mb):
+    """§4.4's controllers on two J3Cubs (scaled turns, shaped leader, governor, dead-time
+    compensation: docs/jsbsim.md): the follower acquires the slot, holds it through the
+    three turns and ends in it; its commands stay within its limits."""
     out = tmp_path / "run"
-    assert main(["simulate", str(CFG), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    cfg = str(config.resolve(name))
+    assert main(["simulate", cfg, "--out", str(out), "--quiet", "--no-plots"]) == 0
     wing = json.loads((out / "summary.json").read_text())["followers"]["wing"]
-    assert abs(wing["final_range_error_m"]) < 1.0
-    assert abs(wing["final_bearing_error_rad"]) < 0.01
+    assert abs(wing["final_range_error_m"]) < fl
+    assert abs(wing["final_bearing_error_rad"]) < fb
     with (out / "log.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["vehicle"] == "wing"]
     late = [r for r in rows if float(r["t_s"]) > 100.0]
-    assert max(abs(float(r["range_error_m"])) for r in late) < 40.0
-    assert max(abs(float(r["bearing_error_rad"])) for r in late) < 0.3
-    # commands stay within the follower's limits, and nothing is NaN
+    assert max(abs(float(r["range_error_m"])) for r in late) < ml
+    assert max(abs(float(r["bearing_error_rad"])) for r in late) < mb
     assert all(20.0 <= float(r["cmd_speed_mps"]) <= 35.0 for r in rows)
     assert all(abs(float(r["cmd_turn_rate_rad_s"])) <= 0.2 + 1e-12 for r in rows)
 

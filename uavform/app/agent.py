@@ -17,6 +17,7 @@ from typing import Any
 
 from uavform.controllers import registry
 from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
+from uavform.governor import GovernorMemory, govern
 from uavform.hold import HoldMapper
 from uavform.kinematics import relative_polar
 from uavform.prediction import extrapolate, predict_own, predictor_model
@@ -157,6 +158,7 @@ class FollowerAgent:
         "fallback",
         "fallback_kinds",
         "fallback_memory",
+        "gov_memory",
         "hold",
         "hold_memory",
         "in_flight",
@@ -240,6 +242,7 @@ class FollowerAgent:
             if n_delay
             else None
         )
+        self.gov_memory: GovernorMemory | None = None
         self.stats: dict[str, Any] = {
             "events": {},
             "energy": 0.0,
@@ -279,6 +282,15 @@ class FollowerAgent:
         mode = self.link_mode
         if mode is LinkMode.LOST:
             return self._failsafe(t, st_ctrl)
+        gov = self.spec.controller.governor
+        if gov.enabled and isinstance(sp, FormationSetpoint):
+            rng, brg, _ = relative_polar(
+                lst.north_m, lst.east_m, lst.heading_rad,
+                st_ctrl.north_m, st_ctrl.east_m, st_ctrl.heading_rad,
+            )  # fmt: skip
+            sp, self.gov_memory = govern(
+                rng, brg, sp, self.gov_memory, gov, self.spec.controller.period_s
+            )
         res = self._law(
             self.controller, self.memory, (self.leader_kind, self.setpoint_kind),
             t, t_ctrl, st_ctrl, lst, sp, board,
@@ -355,6 +367,7 @@ class FollowerAgent:
             ev["reattached"] = ev.get("reattached", 0) + 1
             self.leader = self.successor
             self.memory = self.controller.reset()
+            self.gov_memory = None
             if self.fallback is not None:
                 self.fallback_memory = self.fallback.reset()
             self.sup_memory = SupervisorMemory()

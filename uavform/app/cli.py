@@ -10,6 +10,7 @@
     uavform router [--zenoh-listen EP]  (the distributed fleet: uavform.app.cli_fleet)
     uavform campaign CONFIG --runs N --vary KEY=DIST ...  (Monte-Carlo, uavform.app.campaign)
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
+    uavform identify CONFIG --vehicle ID [--out DIR] [--hold-s S]  (step test → profile.toml)
 
 Exit codes: 0 success, 1 runtime failure, 2 bad input (one line naming the field, the
 value and what is allowed; no output directory is created).
@@ -28,6 +29,7 @@ from pathlib import Path
 
 from uavform.app.cli_campaign import add_campaign_command
 from uavform.app.cli_fleet import add_fleet_commands
+from uavform.app.cli_identify import add_identify_command
 from uavform.app.cli_support import (
     EXIT_BAD_INPUT,
     EXIT_OK,
@@ -199,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_fleet_commands(sub)
     add_campaign_command(sub)
+    add_identify_command(sub)
 
     r = sub.add_parser("report", help="reproduce thesis tables")
     r.add_argument("which", choices=("thesis-tables",))

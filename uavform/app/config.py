@@ -22,6 +22,7 @@ from typing import Any
 
 from uavform.controllers import registry
 from uavform.errors import ConfigError, InvalidValueError
+from uavform.governor import GovernorSettings
 from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
 from uavform.scenario import (
@@ -34,6 +35,7 @@ from uavform.scenario import (
     ScheduleSegment,
     VehicleSpec,
 )
+from uavform.shaping import ShapingSettings
 from uavform.supervision import SupervisorSettings
 from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, VehicleLimits
 
@@ -149,7 +151,8 @@ def _join(path: str, key: str) -> str:
 
 _SCENARIO_KEYS = {"name", "description", "duration_s", "control_period_s", "integrator_substeps"}
 _VEHICLE_KEYS = {
-    "id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink", "model", "jsbsim"
+    "id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink", "model", "jsbsim",
+    "shaping",
 }  # fmt: skip
 #: firmwares that fly each vehicle kind (an external ``mavlink`` vehicle)
 _KIND_FIRMWARES = {
@@ -160,7 +163,7 @@ _FOLLOWER_KEYS = {
     "leader", "follower", "setpoint", "controller", "setpoint_changes", "fallback", "supervision",
     "successor",
 }  # fmt: skip
-_CONTROLLER_KEYS = {"type", "period_s", "settings", "hold"}
+_CONTROLLER_KEYS = {"type", "period_s", "settings", "hold", "governor"}
 _TOP_KEYS = {"scenario", "vehicles", "formation", "zenoh", "wind"}
 #: a run's log beyond this many rows is refused (log.csv ≈ 250 bytes a row: 5 GB); rows
 #: are streamed to disk past uavform.app.outputs.IN_MEMORY_ROWS, so memory stays bounded
@@ -323,7 +326,10 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
             jsb = _jsbsim_settings(v, kind, initial, sched, data.get("wind"), i, path)
         elif "jsbsim" in v:
             raise ConfigError(f"{path}.jsbsim", v["jsbsim"], 'only with model = "jsbsim"')
-        vehicles.append(VehicleSpec(vid, kind, initial, limits, autopilot, sched, link, model, jsb))
+        shaping = build(ShapingSettings, v.get("shaping", {}), f"{path}.shaping")
+        vehicles.append(
+            VehicleSpec(vid, kind, initial, limits, autopilot, sched, link, model, jsb, shaping)
+        )
     if "wind" in data and not any(v.model is AirframeModel.JSBSIM for v in vehicles):
         raise ConfigError(
             "wind", data["wind"], 'a [wind] only where some vehicle has model = "jsbsim"'
@@ -376,6 +382,7 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         settings = build(settings_cls, c.get("settings", {}), f"{cpath}.settings")
         period = _convert(float, c.get("period_s", dt), f"{cpath}.period_s")
         hold = build(HoldMappingSettings, c.get("hold", {}), f"{cpath}.hold")
+        governor = build(GovernorSettings, c.get("governor", {}), f"{cpath}.governor")
         fallback = None
         if "fallback" in f:
             fb, fpath = f["fallback"], f"{path}.fallback"
@@ -385,20 +392,33 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
             ftype = _convert(str, _require(fb, "type", fpath, "a controller name"), f"{fpath}.type")
             _, fsettings_cls = registry.lookup(ftype, f"{fpath}.type")
             fsettings = build(fsettings_cls, fb.get("settings", {}), f"{fpath}.settings")
-            fallback = ControllerSpec(ftype, fsettings, period, hold)
+            fallback = ControllerSpec(ftype, fsettings, period, hold, governor)
         supervision = (
             build(SupervisorSettings, f["supervision"], f"{path}.supervision")
             if "supervision" in f
             else None
         )
         successor = _convert(bool, f.get("successor", False), f"{path}.successor")
-        primary = ControllerSpec(ctype, settings, period, hold)
+        primary = ControllerSpec(ctype, settings, period, hold, governor)
+        if governor.enabled and not isinstance(sp, FormationSetpoint):
+            raise ConfigError(
+                f"{cpath}.governor.max_range_error_m",
+                governor.max_range_error_m,
+                "0 with a {forward_m, right_m} set point (the governor moves (l, η))",
+            )
         followers.append(
             FollowerSpec(
                 leader, follower, sp, primary, tuple(changes), fallback, supervision, successor
             )
         )
     follower_ids = {f.follower for f in followers}
+    for v in vehicles:
+        sh = v.shaping
+        if v.id in follower_ids and (sh.enabled or sh.follower_accel_mps2 > 0.0):
+            raise ConfigError(
+                f"vehicles.{v.id}.shaping", dataclasses.asdict(sh),
+                "absent on a follower: only a scripted vehicle's schedule is shaped",
+            )  # fmt: skip
     for f in followers:
         if f.successor and f.leader in follower_ids:
             raise ConfigError(

@@ -25,6 +25,7 @@ from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, setpoint_at
 from uavform.autopilot import HoldingAutopilot
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
+from uavform.shaping import shape
 from uavform.supervision import LinkSample
 from uavform.types import FormationSetpoint, HoldCommand, Saturation, VehicleState
 
@@ -112,6 +113,13 @@ def run_fleet(
     fleet.ticks = n_steps + 1
     agents = fleet.agents
     commands = {vid: initial_command(scenario, vid) for vid in scripted}
+    #: scripted manoeuvres slewed so the followers can fly them (uavform.shaping)
+    shaping = {
+        v.id: v.shaping.for_followers(f.setpoint for f in scenario.followers if f.leader == v.id)
+        for v in scenario.vehicles
+        if v.id in scripted
+    }
+    shaped = dict(commands)
     next_segment = dict.fromkeys(scripted, 0)
     order = [v for v in scenario.graph.topological_order() if own is None or v in own]
     #: lost-leader id -> the follower configured to take its place (uavform.supervision)
@@ -161,6 +169,8 @@ def run_fleet(
                     j += 1
                 next_segment[vid] = j
                 cmd = commands[vid]
+                if shaping[vid].enabled:
+                    cmd = shaped[vid] = shape(shaped[vid], cmd, shaping[vid], dt)
                 sat = _send(vid, veh, cmd)
                 sink(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
                 continue

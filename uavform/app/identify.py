@@ -1,0 +1,358 @@
+"""Identification of a holding-mode vehicle (4.3): fly a step-test plan on any
+:class:`~uavform.autopilot.HoldingAutopilot`, record its response, fit every channel and
+build a :class:`~uavform.profile.VehicleProfile`.
+
+The plan is :class:`~uavform.step_plan.StepPlan` (inside the vehicle's limits by
+construction) followed by two short turns at the maximum turn-rate command, at the plan's
+two speeds: where the steady turn rate falls short of the fitted k_ω·ω_c the turn is bank
+limited and φ_max is fitted from it (else the profile has no bank limit).  The test is
+paced by an injectable :class:`IdentifyClock` (lockstep here; a real-time clock fits the
+same interface).  Whatever ends the test — its end, an exception, Ctrl-C — the vehicle is
+sent its trim command again; a vehicle leaving HOLD or losing its link ends it with
+:class:`~uavform.errors.LinkError`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from uavform.autopilot import AutopilotMode, HoldingAutopilot
+from uavform.errors import InvalidValueError, LinkError
+from uavform.identification import (
+    AltitudeFit,
+    BankLimit,
+    Channel,
+    FirstOrderFit,
+    StepRecord,
+    fit_altitude,
+    fit_first_order,
+    simulate_altitude,
+    simulate_first_order,
+    turn_rate_limit,
+)
+from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
+from uavform.step_plan import PlanSegment, StepPlan
+from uavform.types import HoldCommand, VehicleLimits
+
+#: a max-rate turn is bank limited when its steady |ω| is below this fraction of k_ω·|ω_c|
+BANK_LIMITED_BELOW = 0.9
+#: the steady turn rate of a max-rate turn: the mean over this last fraction of the turn
+STEADY_FRACTION = 0.5
+_TINY_S = 1e-6  # stands in for a time constant of 0 (an instant channel) in the simulators
+#: columns of the recorded samples (steps.csv)
+SAMPLE_COLUMNS = (
+    "t_s", "speed_mps", "turn_rate_rad_s", "alt_m",
+    "cmd_speed_mps", "cmd_turn_rate_rad_s", "cmd_alt_m", "segment",
+)  # fmt: skip
+
+
+class IdentifyClock(Protocol):
+    """Paces a step test: ``tick()`` is called after each command is sent and returns when
+    the vehicle is at its next control instant (lockstep: advance it; real time: wait)."""
+
+    def tick(self) -> None: ...
+
+
+class LockstepIdentifyClock:
+    """The lockstep clock: each tick advances the in-process vehicle by one period."""
+
+    def __init__(self, vehicle: object) -> None:
+        self.vehicle = vehicle
+
+    def tick(self) -> None:
+        self.vehicle.advance()  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True, slots=True)
+class PlanSettings:
+    """The step sizes of :class:`StepPlan` and the max-rate turns after it
+    (``saturated_turn_s`` each; 0: none, the profile then has no bank limit)."""
+
+    hold_s: float = 20.0
+    speed_step_mps: float = 3.0
+    turn_step_rad_s: float = 0.15
+    alt_step_m: float = 20.0
+    min_alt_m: float = 20.0
+    margin: float = 0.4
+    pre_s: float = 2.0
+    saturated_turn_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        s = self.saturated_turn_s
+        if not (math.isfinite(s) and s >= 0.0):
+            raise InvalidValueError("saturated_turn_s", s, ">= 0 (0: no max-rate turns)")
+
+    def step_plan(self, trim: HoldCommand, limits: VehicleLimits) -> StepPlan:
+        return StepPlan(
+            trim, limits, self.hold_s, self.speed_step_mps, self.turn_step_rad_s,
+            self.alt_step_m, self.min_alt_m, self.margin, self.pre_s,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class IdentifyPlan:
+    """A :class:`StepPlan` and the max-rate turns flown after it: right at the trim speed,
+    then (after a straight hold at the plan's second speed) left at that speed, then trim."""
+
+    steps: StepPlan
+    saturated_turn_s: float
+    segments: tuple[PlanSegment, ...] = field(init=False, repr=False, default=())
+
+    def __post_init__(self) -> None:
+        p, segs = self.steps, list(self.steps.segments)
+        if self.saturated_turn_s > 0.0:
+            v0, h0, w = p.trim.speed_mps, p.trim.alt_m, p.limits.max_turn_rate_rad_s
+            v1 = next(s.command.speed_mps for s in segs if s.label.startswith("straight at"))
+            t, extra = (
+                p.duration_s,
+                [
+                    (
+                        HoldCommand(v0, w, h0),
+                        f"max turn right at {v0:g} m/s",
+                        self.saturated_turn_s,
+                    ),
+                    (HoldCommand(v1, 0.0, h0), f"straight at {v1:g} m/s", p.hold_s),
+                    (
+                        HoldCommand(v1, -w, h0),
+                        f"max turn left at {v1:g} m/s",
+                        self.saturated_turn_s,
+                    ),
+                    (p.trim, "trim", p.hold_s),
+                ],
+            )
+            for cmd, label, duration in extra:
+                segs.append(PlanSegment(t, cmd, None, label, duration))
+                t += duration
+        for s in segs:  # safe by construction: nothing the limits would clip
+            if p.limits.clamp(s.command)[1].any:
+                raise InvalidValueError("plan", s.label, "commands within the vehicle's limits")
+        object.__setattr__(self, "segments", tuple(segs))
+
+    @property
+    def duration_s(self) -> float:
+        return self.segments[-1].t_start_s + self.segments[-1].duration_s
+
+    def segment_at(self, t_s: float) -> int:
+        """Index of the segment in force at ``t_s`` (the last one after the end)."""
+        i = 0
+        while i + 1 < len(self.segments) and self.segments[i + 1].t_start_s <= t_s:
+            i += 1
+        return i
+
+    def max_rate_turns(self) -> tuple[PlanSegment, ...]:
+        return tuple(s for s in self.segments if s.label.startswith("max turn"))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Samples:
+    """What was recorded, one row per control period (read-only arrays; ``segment``: the
+    plan segment's index)."""
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    turn_rate_rad_s: np.ndarray
+    alt_m: np.ndarray
+    commands: np.ndarray  # N×3: V_c, ω_c, h_c as sent
+    segment: np.ndarray
+
+    @classmethod
+    def of(cls, rows: list[tuple[float, ...]]) -> Samples:
+        a = np.array(rows, float).reshape(-1, 8)
+        cols = [a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4:7], a[:, 7].astype(int)]
+        for c in cols:
+            c.setflags(write=False)
+        return cls(*cols)
+
+
+@dataclass(frozen=True, slots=True)
+class SaturatedTurn:
+    """A max-rate turn: the command, the mean speed and |turn rate| over its steady part,
+    and whether it was bank limited (steady |ω| < BANK_LIMITED_BELOW·k_ω·|ω_c|)."""
+
+    label: str
+    command_rad_s: float
+    speed_mps: float
+    turn_rate_rad_s: float
+    bank_limited: bool
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class IdentifyResult:
+    """The profile, the fits it was built from, the step records and every sample."""
+
+    profile: VehicleProfile
+    speed: FirstOrderFit
+    turn_rate: FirstOrderFit
+    altitude: AltitudeFit
+    bank: BankLimit | None
+    saturated_turns: tuple[SaturatedTurn, ...]
+    records: tuple[StepRecord, ...]
+    samples: Samples
+    plan: IdentifyPlan
+
+
+def _restore(vehicle: HoldingAutopilot, trim: HoldCommand) -> str | None:
+    """Send the trim command; None if it went out, else why not."""
+    try:
+        vehicle.send(trim)
+    except Exception as e:  # the test is ending anyway: report it, don't mask the cause
+        return f"{type(e).__name__}: {e}"
+    return None
+
+
+def _fly(
+    vehicle: HoldingAutopilot,
+    plan: IdentifyPlan,
+    clock: IdentifyClock,
+    progress: Callable[[int, PlanSegment], None] | None,
+) -> list[tuple[float, ...]]:
+    """Fly ``plan`` on ``vehicle``; one row per period (SAMPLE_COLUMNS, segment index)."""
+    rows: list[tuple[float, ...]] = []
+    t0: float | None = None
+    seg = -1
+    while True:
+        if not vehicle.link_alive:
+            raise LinkError("the vehicle's link died")
+        if vehicle.mode is not AutopilotMode.HOLD:
+            raise LinkError(f"the vehicle left HOLD (mode {vehicle.mode.value})")
+        st = vehicle.latest_state()
+        if st is None:
+            raise LinkError("the vehicle reports no state")
+        t0 = st.t_s if t0 is None else t0
+        t = st.t_s - t0
+        if t >= plan.duration_s:
+            return rows
+        i = plan.segment_at(t)
+        if i != seg and progress is not None:
+            progress(i, plan.segments[i])
+        seg, cmd = i, plan.segments[i].command
+        if not rows or t > rows[-1][0]:  # a repeated state (no new report) is not a sample
+            rows.append((t, st.speed_mps, st.turn_rate_rad_s, st.alt_m, cmd.speed_mps,
+                         cmd.turn_rate_rad_s, cmd.alt_m, i))  # fmt: skip
+        vehicle.send(cmd)
+        clock.tick()
+
+
+def _saturated_turns(plan: IdentifyPlan, s: Samples, gain: float) -> tuple[SaturatedTurn, ...]:
+    out = []
+    for seg in plan.max_rate_turns():
+        start = seg.t_start_s + (1.0 - STEADY_FRACTION) * seg.duration_s
+        m = (s.t_s >= start) & (s.t_s < seg.t_start_s + seg.duration_s)
+        if not np.any(m):
+            continue
+        w_c = seg.command.turn_rate_rad_s
+        w = float(np.mean(s.turn_rate_rad_s[m])) * math.copysign(1.0, w_c)
+        limited = w < BANK_LIMITED_BELOW * gain * abs(w_c)
+        out.append(SaturatedTurn(seg.label, w_c, float(np.mean(s.speed_mps[m])), w, limited))
+    return tuple(out)
+
+
+def identify_vehicle(
+    vehicle: HoldingAutopilot,
+    dt_s: float,
+    trim: HoldCommand,
+    limits: VehicleLimits,
+    plan_settings: PlanSettings,
+    clock: IdentifyClock,
+    *,
+    name: str,
+    source: str,
+    created_utc: str,
+    progress: Callable[[int, PlanSegment], None] | None = None,
+) -> IdentifyResult:
+    """Step-test ``vehicle`` about ``trim`` (straight and level) within ``limits``, one
+    command per control period ``dt_s`` paced by ``clock``; fit (4.3) and the bank limit.
+    ``progress(i, segment)`` is called as each plan segment begins.  The vehicle is sent
+    ``trim`` at the end and on any exception (KeyboardInterrupt included)."""
+    if not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise InvalidValueError("dt_s", dt_s, "a control period > 0")
+    plan = IdentifyPlan(plan_settings.step_plan(trim, limits), plan_settings.saturated_turn_s)
+    if plan.steps.pre_s < 3 * dt_s:
+        raise InvalidValueError("pre_s", plan.steps.pre_s, f">= 3 control periods ({3 * dt_s} s)")
+    try:
+        rows = _fly(vehicle, plan, clock, progress)
+    except LinkError as e:
+        why = _restore(vehicle, trim)
+        done = "the trim command was sent again" if why is None else f"trim not restored: {why}"
+        raise LinkError(f"step test stopped: {e}; {done}") from e
+    except BaseException:
+        _restore(vehicle, trim)
+        raise
+    why = _restore(vehicle, trim)
+    if why is not None:
+        raise LinkError(f"step test done but the trim command could not be sent: {why}")
+    samples = Samples.of(rows)
+    records = plan.steps.records(
+        samples.t_s, samples.speed_mps, samples.turn_rate_rad_s, samples.alt_m, samples.commands
+    )
+    by = {c: [r for r in records if r.channel is c] for c in Channel}
+    speed = fit_first_order(by[Channel.SPEED], rate_limits=True)
+    turn = fit_first_order(by[Channel.TURN_RATE], rate_limits=False)
+    alt = fit_altitude(by[Channel.ALTITUDE])
+    sat = _saturated_turns(plan, samples, turn.gain)
+    limited = [s for s in sat if s.bank_limited]
+    bank = (
+        turn_rate_limit([s.speed_mps for s in limited], [s.turn_rate_rad_s for s in limited])
+        if limited
+        else None
+    )
+    profile = VehicleProfile(
+        vehicle=name,
+        source=source,
+        created_utc=created_utc,
+        speed=SpeedModel.from_fit(speed),
+        turn_rate=TurnRateModel.from_fit(turn, bank),
+        altitude=AltitudeModel.from_fit(alt),
+        trim_speed_mps=trim.speed_mps,
+        min_speed_mps=limits.min_speed_mps,
+        max_speed_mps=limits.max_speed_mps,
+    )
+    return IdentifyResult(profile, speed, turn, alt, bank, sat, records, samples, plan)
+
+
+def model_response(profile: VehicleProfile, record: StepRecord) -> np.ndarray:
+    """The profile's model response to ``record``'s command on its time grid, plus the
+    record's best constant offset (the trim bias the fits leave out, as they do)."""
+    inf = math.inf
+    if record.channel is Channel.ALTITUDE:
+        a = profile.altitude
+        tau_a, tau_b = max(a.tau_a_s, _TINY_S), max(a.tau_b_s, _TINY_S)
+        z = simulate_altitude(
+            record.t_s, record.command, a.dead_time_s, tau_a, tau_b,
+            a.max_climb_rate_mps or inf, a.max_sink_rate_mps or inf,
+        )  # fmt: skip
+    else:
+        s, w = profile.speed, profile.turn_rate
+        m = s if record.channel is Channel.SPEED else w
+        up, down = (s.rate_up_mps2, s.rate_down_mps2) if m is s else (None, None)
+        tau = max(m.tau_s, _TINY_S)
+        z = simulate_first_order(
+            record.t_s, record.command, m.dead_time_s, tau, m.gain, up or inf, down or inf
+        )
+    return z + float(np.mean(record.response - z))
+
+
+def rms_error(profile: VehicleProfile, records: list[StepRecord] | tuple[StepRecord, ...]):
+    """RMS of measured − :func:`model_response` over ``records`` (one channel or several)."""
+    e = np.concatenate([r.response - model_response(profile, r) for r in records])
+    return float(np.sqrt(np.mean(e * e)))
+
+
+__all__ = [
+    "SAMPLE_COLUMNS",
+    "IdentifyClock",
+    "IdentifyPlan",
+    "IdentifyResult",
+    "LockstepIdentifyClock",
+    "PlanSettings",
+    "Samples",
+    "SaturatedTurn",
+    "identify_vehicle",
+    "model_response",
+    "rms_error",
+]

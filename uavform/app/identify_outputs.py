@@ -1,0 +1,117 @@
+"""The outputs of ``uavform identify``: ``profile.toml``, ``steps.csv`` (every recorded
+sample) and ``identify.png`` (per channel and step: measured vs the fitted model)."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from uavform.app.identify import SAMPLE_COLUMNS, IdentifyResult, model_response
+from uavform.identification import GRAVITY_MPS2, Channel
+from uavform.profile import VehicleProfile, to_toml
+
+_UNITS = {Channel.SPEED: "m/s", Channel.TURN_RATE: "rad/s", Channel.ALTITUDE: "m"}
+
+
+def write_profile(result: IdentifyResult, path: Path) -> None:
+    path.write_text(to_toml(result.profile), encoding="utf-8")
+
+
+def write_steps(result: IdentifyResult, path: Path) -> None:
+    """One row per control period: SAMPLE_COLUMNS, ``segment`` the plan segment's label."""
+    s, labels = result.samples, [seg.label for seg in result.plan.segments]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(SAMPLE_COLUMNS)
+        for i in range(s.t_s.size):
+            w.writerow((
+                repr(float(s.t_s[i])), repr(float(s.speed_mps[i])),
+                repr(float(s.turn_rate_rad_s[i])), repr(float(s.alt_m[i])),
+                *(repr(float(x)) for x in s.commands[i]), labels[s.segment[i]],
+            ))  # fmt: skip
+
+
+def write_plot(result: IdentifyResult, path: Path, title: str) -> None:
+    """identify.png: a row per channel, a panel per step (measured, fitted model, command);
+    the bank limit's panel (steady max-rate turns vs g·tan φ/V) where there is room."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [[r for r in result.records if r.channel is c] for c in Channel]
+    ncol = max(len(r) for r in rows) + 1
+    fig, axs = plt.subplots(3, ncol, figsize=(3.2 * ncol, 8.5), squeeze=False)
+    profile = result.profile
+    for i, recs in enumerate(rows):
+        for j in range(ncol):
+            ax = axs[i][j]
+            if j >= len(recs):
+                ax.set_visible(False)
+                continue
+            r = recs[j]
+            t = r.t_s - r.t_s[0]
+            ax.plot(t, r.command, color="0.6", lw=0.8, drawstyle="steps-post", label="command")
+            ax.plot(t, r.response, lw=1.2, label="measured")
+            ax.plot(t, model_response(profile, r), "--", lw=1.2, label="fitted model")
+            ax.set_title(r.label, fontsize="small")
+            ax.set_xlabel("t − window start [s]", fontsize="small")
+            ax.tick_params(labelsize="small")
+            ax.grid(True)
+            if j == 0:
+                ax.set_ylabel(f"{r.channel.value} [{_UNITS[r.channel]}]")
+                ax.legend(fontsize="x-small")
+    _bank_panel(result, axs[0][ncol - 1], profile)
+    fig.suptitle(f"{title}: step responses, measured vs the identified model", fontsize="medium")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _bank_panel(result: IdentifyResult, ax, profile: VehicleProfile) -> None:
+    turns = result.saturated_turns
+    if not turns:
+        return
+    ax.set_visible(True)
+    v = np.array([s.speed_mps for s in turns])
+    w = np.array([s.turn_rate_rad_s for s in turns])
+    ax.plot(v, w, "o", label="steady max-rate turns")
+    ax.plot(v, [profile.turn_rate.gain * abs(s.command_rad_s) for s in turns], "x", label="k_ω·ω_c")
+    b = profile.turn_rate.bank_limit_rad
+    if b is not None:
+        vv = np.linspace(v.min() * 0.9, v.max() * 1.1, 50)
+        ax.plot(vv, GRAVITY_MPS2 * math.tan(b) / vv, "--", label=f"φ_max {math.degrees(b):.1f}°")
+    ax.set_title("bank limit" if b is not None else "bank limit: not reached", fontsize="small")
+    ax.set_xlabel("speed [m/s]", fontsize="small")
+    ax.set_ylabel("|turn rate| [rad/s]", fontsize="small")
+    ax.tick_params(labelsize="small")
+    ax.grid(True)
+    ax.legend(fontsize="x-small")
+
+
+def _limit(x: float | None, unit: str) -> str:
+    return "none" if x is None else f"{x:.3g} {unit}"
+
+
+def describe(result: IdentifyResult) -> str:
+    """The profile's numbers with the fit RMS, a line per channel."""
+    p = result.profile
+    s, w, a = p.speed, p.turn_rate, p.altitude
+    bank = "not reached" if w.bank_limit_rad is None else f"{math.degrees(w.bank_limit_rad):.1f}°"
+    return "\n".join((
+        f"profile of {p.vehicle} ({p.source}, trim {p.trim_speed_mps:g} m/s)",
+        f"  speed      τ {s.tau_s:.3f} s, dead time {s.dead_time_s:.3f} s, gain {s.gain:.3f}, "
+        f"accel {_limit(s.rate_up_mps2, 'm/s²')}, decel {_limit(s.rate_down_mps2, 'm/s²')}; "
+        f"RMS {s.rms_error_mps:.3g} m/s",
+        f"  turn rate  τ {w.tau_s:.3f} s, dead time {w.dead_time_s:.3f} s, gain {w.gain:.3f}, "
+        f"bank limit {bank}; RMS {w.rms_error_rad_s:.3g} rad/s",
+        f"  altitude   τa {a.tau_a_s:.3f} s, τb {a.tau_b_s:.3f} s, dead time "
+        f"{a.dead_time_s:.3f} s, climb {_limit(a.max_climb_rate_mps, 'm/s')}, sink "
+        f"{_limit(a.max_sink_rate_mps, 'm/s')}; RMS {a.rms_error_m:.3g} m",
+    ))  # fmt: skip
+
+
+__all__ = ["describe", "write_plot", "write_profile", "write_steps"]
