@@ -123,6 +123,9 @@ class AirframeSample:
     yaw_rate_rad_s: float
     heading_rate_rad_s: float  # ψ̇ = (q sin φ + r cos φ) / cos θ
     sideslip_rad: float
+    #: GNSS: horizontal ground speed and course rate (None: air-referenced holds only)
+    ground_speed_mps: float | None = None
+    course_rate_rad_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +162,7 @@ class HoldAutopilotLaw:
         "_i_turn",
         "_trim",
         "gains",
+        "ground_referenced",
         "limits",
     )
 
@@ -169,9 +173,11 @@ class HoldAutopilotLaw:
         trim_throttle: float,
         trim_pitch_rad: float,
         trim_elevator: float,
+        ground_referenced: bool = False,
     ) -> None:
         self.gains = gains
         self.limits = limits
+        self.ground_referenced = ground_referenced
         self._trim = (trim_throttle, trim_pitch_rad, trim_elevator)
         self.reset(None)
 
@@ -195,10 +201,15 @@ class HoldAutopilotLaw:
         """One autopilot update over ``dt_s`` (the FDM period)."""
         g, lim = self.gains, self.limits
         v = max(s.airspeed_mps, 1.0)
+        ground = self.ground_referenced and s.ground_speed_mps is not None
+        # ground referenced: the speed command is a ground speed, flown as the airspeed
+        # that gives it with the wind of now (V_air − V_ground along the track)
+        v_g = max(s.ground_speed_mps, 1.0) if ground else v  # type: ignore[arg-type]
+        want = cmd.speed_mps + (v - v_g) if ground else cmd.speed_mps
         # --- speed target: never below the stall margin, which a bank raises by √n
         # (n = 1/cos φ: the load factor of a level turn)
         floor = lim.min_airspeed_mps / math.sqrt(max(math.cos(s.roll_rad), 0.5))
-        v_c = _clip(cmd.speed_mps, min(floor, lim.max_airspeed_mps), lim.max_airspeed_mps)
+        v_c = _clip(want, min(floor, lim.max_airspeed_mps), lim.max_airspeed_mps)
         # --- altitude governor → climb-rate demand
         if self._alt_ref is None:
             self._alt_ref = s.alt_m
@@ -240,14 +251,18 @@ class HoldAutopilotLaw:
         if thr_sat == thr or (thr > thr_sat) != (e_v > 0.0):
             self._i_speed += g.speed_i_per_m * e_v * dt_s
         # --- turn rate → bank (coordinated-turn feed-forward + PI)
+        # (ground referenced: the course rate, whose coordinated-turn bank is atan(χ̇·V_g/g))
         w_c = cmd.turn_rate_rad_s
-        w_max = lim.max_turn_rate_rad_s(v)
+        w_max = lim.max_turn_rate_rad_s(v_g)
         w_c = _clip(w_c, -w_max, w_max)
+        # P on the heading rate (smooth), I on the course rate when ground referenced (it
+        # trims out what the wind does to the turn, slowly: GNSS rates are noisy)
         e_w = w_c - s.heading_rate_rad_s
-        bank = math.atan(w_c * v / GRAVITY_MPS2) + g.turn_p_rad_per_rad_s * e_w + self._i_turn
+        e_i = w_c - s.course_rate_rad_s if ground else e_w  # type: ignore[operator]
+        bank = math.atan(w_c * v_g / GRAVITY_MPS2) + g.turn_p_rad_per_rad_s * e_w + self._i_turn
         bank_sat = _clip(bank, -lim.bank_limit_rad, lim.bank_limit_rad)
-        if bank_sat == bank or (bank > bank_sat) != (e_w > 0.0):
-            self._i_turn = _clip(self._i_turn + g.turn_i_rad_per_rad * e_w * dt_s, -0.2, 0.2)
+        if bank_sat == bank or (bank > bank_sat) != (e_i > 0.0):
+            self._i_turn = _clip(self._i_turn + g.turn_i_rad_per_rad * e_i * dt_s, -0.2, 0.2)
         slew = lim.bank_slew_rad_s * dt_s
         prev = s.roll_rad if self._bank is None else self._bank
         bank_sat = _clip(bank_sat, prev - slew, prev + slew)

@@ -249,11 +249,16 @@ class JsbsimAircraft:
         return tuple(r() for r in self._read)
 
     @staticmethod
-    def airframe_sample(raw: tuple[float, ...], home_alt_amsl_m: float) -> AirframeSample:
-        vt, _vn, _ve, vd, _lat, _lon, alt, _agl, phi, theta, _psi, p, q, r, psidot, beta, _a = raw
+    def airframe_sample(
+        raw: tuple[float, ...], home_alt_amsl_m: float, course_rate_rad_s: float | None = None
+    ) -> AirframeSample:
+        """The autopilot's sensors; with ``course_rate_rad_s`` also the GNSS ground speed
+        and course rate (a ground-referenced autopilot)."""
+        vt, vn, ve, vd, _lat, _lon, alt, _agl, phi, theta, _psi, p, q, r, psidot, beta, _a = raw
+        gs = math.hypot(vn, ve) * FT_M if course_rate_rad_s is not None else None
         return AirframeSample(
             vt * FT_M, alt * FT_M - home_alt_amsl_m, -vd * FT_M,
-            phi, theta, p, q, r, psidot, beta,
+            phi, theta, p, q, r, psidot, beta, gs, course_rate_rad_s,
         )  # fmt: skip
 
     def local(self, raw: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:

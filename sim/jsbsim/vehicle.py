@@ -4,10 +4,12 @@
 Each control period the vehicle runs ``fdm_steps`` FDM steps; the autopilot law
 (:mod:`sim.jsbsim.autopilot`) runs at every FDM step.  What it reports is ground
 referenced, like a GNSS-aided autopilot: ``speed_mps`` is the ground speed, ``heading_rad``
-the course over ground, ``turn_rate_rad_s`` the course rate (differenced over the last FDM
-step); V̇ and ω̇ are differenced over the last control period.  In still air course =
-heading and ground speed = true airspeed; in wind the autopilot still holds *airspeed* and
-*heading rate* (as real ones do) and the controllers see the difference as a disturbance.
+the course over ground, ``turn_rate_rad_s`` the course rate (averaged over the control
+period); V̇ and ω̇ are differenced over the last control period.  In still air course =
+heading and ground speed = true airspeed.  By default the autopilot holds *ground speed*
+and *course rate* (``ground_referenced``), the quantities of (4.2)-(4.3), so a formation
+flies the same in a steady wind; air referenced, it holds airspeed and heading rate (as
+ArduPlane does) and the controllers see the wind as a disturbance.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ class JsbsimSettings:
     gains: AutopilotGains | None = None
     limits: AirframeLimits | None = None
     wind: Wind = field(default_factory=lambda: CALM)
+    #: hold ground speed and course rate (GNSS), as the model (4.2)-(4.3) means them, so a
+    #: formation is flown the same in wind; false: airspeed and heading rate (ArduPlane)
+    ground_referenced: bool = True
 
     def __post_init__(self) -> None:
         defaults_for(self.aircraft)  # an aircraft with autopilot defaults
@@ -108,8 +113,9 @@ class JsbsimVehicle:
             initial.north_m, initial.east_m, initial.alt_m, initial.heading_rad, initial.speed_mps
         )
         self.law = HoldAutopilotLaw(
-            gains, self.airframe_limits, self.trim.throttle, self.trim.pitch_rad, self.trim.elevator
-        )
+            gains, self.airframe_limits, self.trim.throttle, self.trim.pitch_rad,
+            self.trim.elevator, settings.ground_referenced,
+        )  # fmt: skip
         self.law.reset(initial.alt_m)
         self._t0_s = t0_s
         self._k = 0
@@ -119,6 +125,7 @@ class JsbsimVehicle:
         self.surfaces = Surfaces(0.0, self.trim.elevator, 0.0, self.trim.throttle)
         self._raw = self.air.raw()
         self._course_rate = 0.0
+        self._reported_rate = 0.0
         self._prev = (initial.speed_mps, 0.0)  # (V, ω) at the previous control instant
         self._state: VehicleState | None = None
         self._crashed = False
@@ -150,7 +157,7 @@ class JsbsimVehicle:
         if self._state is None:
             n, e, alt, vn, ve, vd = self.air.local(self._raw)
             v = math.hypot(vn, ve)
-            w = self._course_rate
+            w = self._reported_rate
             v0, w0 = self._prev
             dt = self.dt_s
             vdot, wdot = ((v - v0) / dt, (w - w0) / dt) if self._k else (0.0, 0.0)
@@ -171,19 +178,24 @@ class JsbsimVehicle:
         air, law, cmd, h = self.air, self.law, self._cmd, self.home.alt_amsl_m
         dt = self.fdm_dt_s
         raw = self._raw
+        ground = self.settings.ground_referenced
+        rate = self._course_rate
+        course = course0 = math.atan2(raw[2], raw[1])
         for _ in range(self.steps):
-            s = air.airframe_sample(raw, h)
+            s = air.airframe_sample(raw, h, rate if ground else None)
             surf = law.step(dt, s, cmd)
             air.command(surf)
             air.run()
-            prev = raw
             raw = air.raw()
+            # course rate over the last FDM step (GNSS velocity)
+            c1 = math.atan2(raw[2], raw[1])
+            rate = wrap_pi(c1 - course) / dt
+            course = c1
         self.surfaces = surf
         self._raw = raw
-        # course rate over the last FDM step
-        c1 = math.atan2(raw[2], raw[1])
-        c0 = math.atan2(prev[2], prev[1])
-        self._course_rate = wrap_pi(c1 - c0) / dt
+        self._course_rate = rate
+        # reported: the course rate averaged over the control period (GNSS-like, smoother)
+        self._reported_rate = wrap_pi(course - course0) / self.dt_s
         self._k += 1
         self.t_s = self._t0_s + self._k * self.dt_s
         self._state = None

@@ -17,12 +17,12 @@ CFG = config.resolve("jsbsim/j3cub_c2_turns")
 
 
 #: (config, final |e_l| m, final |e_η| rad, |e_l| after 100 s, |e_η| after 100 s): bounds
-#: set with margin over the measured (C1 0.40 m / 0.004 rad final, 15 m / 0.18 rad worst;
-#: C2 0.00 m / 0.0002, 1.6 m / 0.015; C3 2.4 m / 0.053, 30 m / 0.12 — docs/jsbsim.md)
+#: set with margin over the measured (C1 0.56 m / 0.006 rad final, 15 m / 0.22 rad worst;
+#: C2 0.01 m / 0.0002, 1.6 m / 0.015; C3 2.6 m / 0.054, 44 m / 0.18 — docs/jsbsim.md)
 FORMATIONS = [
-    ("jsbsim/j3cub_c1_turns", 2.0, 0.02, 25.0, 0.25),
+    ("jsbsim/j3cub_c1_turns", 2.0, 0.02, 25.0, 0.3),
     ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 4.0, 0.03),
-    ("jsbsim/j3cub_c3_turns", 5.0, 0.1, 45.0, 0.2),
+    ("jsbsim/j3cub_c3_turns", 5.0, 0.1, 65.0, 0.3),
 ]
 
 
@@ -47,6 +47,20 @@ def test_formation_on_jsbsim(tmp_path, name, fl, fb, ml, mb):
     assert max(abs(float(r["bearing_error_rad"])) for r in late) < mb
     assert all(20.0 <= float(r["cmd_speed_mps"]) <= 35.0 for r in rows)
     assert all(abs(float(r["cmd_turn_rate_rad_s"])) <= 0.2 + 1e-12 for r in rows)
+
+
+@pytest.mark.slow
+def test_c2_formation_in_a_steady_crosswind(tmp_path):
+    """A 5 m/s wind from the west (across the first leg): the ground-referenced holds fly
+    the formation as in still air.  Measured: RMS 0.90 m / 0.012 rad after 100 s, worst
+    3.6 m / 0.048 rad (still air: 0.54 m / 0.0044 rad)."""
+    out = tmp_path / "run"
+    args = ["--set", "wind.east_mps=5.0", "--out", str(out), "--quiet", "--no-plots"]
+    assert main(["simulate", str(CFG), *args]) == 0
+    with (out / "log.csv").open() as f:
+        late = [r for r in csv.DictReader(f) if r["vehicle"] == "wing" and float(r["t_s"]) > 100]
+    assert max(abs(float(r["range_error_m"])) for r in late) < 8.0
+    assert max(abs(float(r["bearing_error_rad"])) for r in late) < 0.1
 
 
 BAD = [

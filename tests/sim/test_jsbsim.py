@@ -151,19 +151,28 @@ def test_fdm_rate_is_at_least_100_hz_and_divides_the_period():
     assert veh.fdm_dt_s == pytest.approx(0.01)
 
 
-def test_steady_wind_gives_a_bounded_drift_the_autopilot_holds_airspeed():
-    """A 5 m/s wind from the west: ground speed = airspeed + tailwind on an eastbound
-    course, the airspeed hold holds airspeed."""
+@pytest.mark.parametrize("ground", [True, False], ids=["ground-referenced", "air-referenced"])
+def test_steady_wind_ground_speed_or_airspeed_held(ground):
+    """A 5 m/s tailwind on an eastbound course: ground referenced (the default) the hold
+    flies ground speed 25 at airspeed 20; air referenced (ArduPlane's way) airspeed 25 at
+    ground speed 30.  Either way the course is held."""
     wind = Wind(north_mps=0.0, east_mps=5.0)
-    veh = JsbsimVehicle(
-        InitialState(0.0, 0.0, 300.0, math.pi / 2, 25.0), LIM, JsbsimSettings(wind=wind), DT
-    )
-    for _ in range(round(20.0 / DT)):
+    lim = VehicleLimits(15.0, 35.0, 0.5, 1.5, 3.0)
+    air = AirframeLimits(min_airspeed_mps=18.0)
+    settings = JsbsimSettings(wind=wind, ground_referenced=ground, limits=air)
+    veh = JsbsimVehicle(InitialState(0.0, 0.0, 300.0, math.pi / 2, 25.0), lim, settings, DT)
+    for _ in range(round(40.0 / DT)):
         veh.send(HoldCommand(25.0, 0.0, 300.0))
         veh.advance()
     s = veh.latest_state()
-    assert veh._raw[0] * 0.3048 == pytest.approx(25.0, abs=0.3)  # airspeed held
-    assert s.speed_mps == pytest.approx(30.0, abs=0.5)  # ground speed with the tailwind
+    airspeed = veh._raw[0] * 0.3048
+    if ground:
+        assert s.speed_mps == pytest.approx(25.0, abs=0.3)
+        assert airspeed == pytest.approx(20.0, abs=0.5)
+    else:
+        assert airspeed == pytest.approx(25.0, abs=0.3)
+        assert s.speed_mps == pytest.approx(30.0, abs=0.5)
+    assert abs(wrap_pi(s.heading_rad - math.pi / 2)) < 0.02
 
 
 def test_turbulence_is_reproducible_from_its_seed():
