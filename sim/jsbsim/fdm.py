@@ -11,8 +11,11 @@ more than the FDM step; tests check both agree to < 1 mm).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import Enum
 
@@ -71,6 +74,23 @@ class Wind:
 
 
 CALM = Wind()
+
+
+@contextlib.contextmanager
+def _native_stdout_to_stderr() -> Iterator[None]:
+    """JSBSim's C++ banner goes to stderr while a model loads: stdout carries results."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no file descriptor 1 (an embedded interpreter)
+        yield
+        return
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def available_aircraft() -> tuple[str, ...]:
@@ -162,10 +182,12 @@ class JsbsimAircraft:
         self.home = home
         self.wind = wind
         self._geo = _Geodesy(home)
-        fdm = jsbsim.FGFDMExec(None)
-        fdm.set_debug_level(0)
-        fdm.disable_output()
-        if not fdm.load_model(aircraft):
+        with _native_stdout_to_stderr():
+            fdm = jsbsim.FGFDMExec(None)
+            fdm.set_debug_level(0)
+            fdm.disable_output()
+            loaded = fdm.load_model(aircraft)
+        if not loaded:
             raise InvalidValueError("aircraft", aircraft, "a model JSBSim can load")
         fdm.set_dt(dt_s)
         self.fdm = fdm

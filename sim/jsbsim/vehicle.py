@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 from sim.jsbsim.aircraft import AircraftDefaults, defaults_for
 from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw, Surfaces
-from sim.jsbsim.fdm import CALM, JsbsimAircraft, Wind
+from sim.jsbsim.fdm import CALM, FT_M, JsbsimAircraft, Wind
 from sim.vehicle import InitialState
 from uavform.autopilot import AutopilotMode
 from uavform.errors import InvalidValueError
@@ -201,6 +201,13 @@ class JsbsimVehicle:
         self._state = None
         if raw[7] <= 0.0:  # h_agl
             self._crashed = True
+
+    def airframe_sample(self) -> tuple[float, ...]:
+        """(alt_m, roll_rad, pitch_rad, airspeed_mps, throttle, aileron, elevator, rudder)
+        now: what a flight log of the airframe records."""
+        r, su = self._raw, self.surfaces
+        alt = r[6] * FT_M - self.home.alt_amsl_m
+        return (alt, r[8], r[9], r[0] * FT_M, su.throttle, su.aileron, su.elevator, su.rudder)
 
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in radians, for plots and telemetry."""

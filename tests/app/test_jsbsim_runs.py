@@ -120,3 +120,30 @@ def test_jsbsim_table_needs_the_jsbsim_model():
     with pytest.raises(config.ConfigError) as err:
         config.scenario_from_dict(data)
     assert err.value.field == "vehicles.wing.jsbsim"
+
+
+def test_jsbsim_runs_write_the_airframe_log_and_plot(tmp_path, capsys):
+    """airframe.csv (attitude, air data, surfaces per JSBSim vehicle per tick) and
+    airframe.png beside the usual outputs; JSBSim's banner stays off stdout."""
+    out = tmp_path / "run"
+    args = ["--set", "scenario.duration_s=2.0", "--out", str(out), "--quiet"]
+    assert main(["simulate", str(CFG), *args]) == 0
+    assert "JSBSim" not in capsys.readouterr().out
+    with (out / "airframe.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == [
+        "t_s", "vehicle", "alt_m", "roll_rad", "pitch_rad", "airspeed_mps", "throttle",
+        "aileron", "elevator", "rudder",
+    ]  # fmt: skip
+    assert {r["vehicle"] for r in rows} == {"leader", "wing"}
+    assert len(rows) == 2 * (round(2.0 / 0.05) + 1)
+    assert all(0.0 <= float(r["throttle"]) <= 1.0 for r in rows)
+    assert (out / "airframe.png").stat().st_size > 10_000
+
+
+def test_first_order_runs_have_no_airframe_log(tmp_path):
+    out = tmp_path / "run"
+    cfg = str(config.resolve("thesis/ch4_c2_turns"))
+    args = ["--set", "scenario.duration_s=1.0", "--out", str(out), "--quiet", "--no-plots"]
+    assert main(["simulate", cfg, *args]) == 0
+    assert not (out / "airframe.csv").exists()

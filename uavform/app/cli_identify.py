@@ -6,12 +6,8 @@ JSBSim aircraft), fit its holding-mode model (4.3) and write ``profile.toml``,
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import os
-import sys
 import time
-from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -40,23 +36,6 @@ def _hold_s(text: str | None) -> float:
     if not lo <= x <= hi:
         raise InvalidValueError("--hold-s", text, f"a number of seconds in [{lo:g}, {hi:g}]")
     return x
-
-
-@contextlib.contextmanager
-def _stdout_to_stderr() -> Iterator[None]:
-    """Native libraries' banners (JSBSim's) go to stderr: stdout carries the results."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:
-        yield
-        return
-    os.dup2(2, 1)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -88,8 +67,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     out = OutputDir(args.out if args.out is not None else default)
     progress = Progress(f"identify {spec.id}", enabled=not args.quiet)
     with out:
-        with _stdout_to_stderr():
-            vehicle = make_vehicle(spec, scenario.dt_s, scenario.substeps)
+        vehicle = make_vehicle(spec, scenario.dt_s, scenario.substeps)
         n = len(plan.segments)
 
         def step(i: int, seg) -> None:

@@ -57,6 +57,9 @@ class FleetRun:
 
     agents: dict[str, FollowerAgent] = field(default_factory=dict)
     initial_states: dict[str, VehicleState] = field(default_factory=dict)
+    #: airframe samples of the vehicles that have one (JSBSim: attitude, air data,
+    #: surfaces; ``AIRFRAME_COLUMNS`` of uavform.app.runner), tick by tick
+    airframe: list[tuple[Any, ...]] = field(default_factory=list)
     #: ticks up to the last completed one (it was t = (ticks_done - 1)·δT; a real-time
     #: clock may have skipped some on the way, so rows may be fewer than ticks × vehicles)
     ticks_done: int = 0

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from uavform.app.runner import LOG_COLUMNS, RunResult
+from uavform.app.runner import AIRFRAME_COLUMNS, LOG_COLUMNS, RunResult
 from uavform.errors import InvalidValueError
 
 #: written into every run's output directory: only a directory holding it (or an empty one)
@@ -133,6 +133,45 @@ def write_log(result: RunResult, path: Path) -> None:
         w = csv.writer(fh)
         w.writerow(LOG_COLUMNS)
         w.writerows(result.rows)
+
+
+def write_airframe(result: RunResult, path: Path) -> None:
+    """airframe.csv: the JSBSim vehicles' attitude, air data and surfaces, tick by tick."""
+    with open(path, "w", newline="", encoding="utf-8", buffering=1 << 20) as fh:
+        w = csv.writer(fh)
+        w.writerow(AIRFRAME_COLUMNS)
+        w.writerows(result.airframe)
+
+
+def write_airframe_plot(result: RunResult, out: Path) -> Path:
+    """airframe.png: per JSBSim vehicle, altitude, roll and pitch, airspeed and throttle."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_vehicle: dict[str, list[tuple[Any, ...]]] = {}
+    for r in result.airframe:
+        by_vehicle.setdefault(r[1], []).append(r)
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for vid, rows in by_vehicle.items():
+        t = [r[0] for r in rows]
+        ax[0].plot(t, [r[2] for r in rows], label=vid)
+        ax[1].plot(t, [math.degrees(r[3]) for r in rows], label=f"{vid} roll")
+        ax[1].plot(t, [math.degrees(r[4]) for r in rows], "--", label=f"{vid} pitch")
+        ax[2].plot(t, [r[5] for r in rows], label=f"{vid} airspeed")
+    ax2 = ax[2].twinx()
+    for vid, rows in by_vehicle.items():
+        ax2.plot([r[0] for r in rows], [r[6] for r in rows], ":", label=f"{vid} throttle")
+    ax[0].set_ylabel("altitude above home [m]")
+    ax[1].set_ylabel("attitude [deg]")
+    ax[2].set_ylabel("airspeed [m/s]")
+    ax2.set_ylabel("throttle")
+    ax[2].set_xlabel("t [s]")
+    for a in (*ax, ax2):
+        a.legend(fontsize=7, loc="best")
+    ax[0].set_title(f"{result.scenario.name}: JSBSim airframes")
+    return _save(fig, out / "airframe.png", plt)
 
 
 def _json_safe(obj: Any) -> Any:
@@ -263,9 +302,13 @@ def write_all(
         else:
             write_log(result, tmp / "log.csv")
         summary = write_summary(result, tmp / "summary.json")
+        if result.airframe:
+            write_airframe(result, tmp / "airframe.csv")
         if plots and result.rows:
             if note:
                 note("plotting")
             write_plots(result, tmp)
+            if result.airframe:
+                write_airframe_plot(result, tmp)
         staged.commit()
     return summary

@@ -11,7 +11,7 @@ advance every vehicle by δT (exact-in-the-linear-channels integration,
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from sim.vehicle import InitialState, SimVehicle
@@ -25,6 +25,13 @@ if TYPE_CHECKING:
     from sim.jsbsim import JsbsimVehicle
 
 
+#: columns of airframe.csv (JSBSim vehicles): the airframe under the holding-mode autopilot
+AIRFRAME_COLUMNS = (
+    "t_s", "vehicle", "alt_m", "roll_rad", "pitch_rad", "airspeed_mps", "throttle",
+    "aileron", "elevator", "rudder",
+)  # fmt: skip
+
+
 @dataclass
 class RunResult:
     scenario: Scenario
@@ -33,6 +40,8 @@ class RunResult:
     steps: int
     #: "complete", or why the run ended early ("interrupted", "terminated", "failed: ...")
     status: str = "complete"
+    #: airframe samples (AIRFRAME_COLUMNS) of the JSBSim vehicles, empty without any
+    airframe: list[tuple[Any, ...]] = field(default_factory=list)
 
     @classmethod
     def from_fleet(
@@ -40,8 +49,9 @@ class RunResult:
     ) -> RunResult:
         """What a run left (complete or cut short): its rows and its agents' summaries."""
         return cls(
-            scenario, rows, {v: a.summary() for v, a in fleet.agents.items()}, fleet.steps, status
-        )
+            scenario, rows, {v: a.summary() for v, a in fleet.agents.items()}, fleet.steps,
+            status, fleet.airframe,
+        )  # fmt: skip
 
     def summary(self) -> dict[str, Any]:
         controllers = sorted({f.controller for f in self.followers.values()})
@@ -78,9 +88,18 @@ class LockstepClock:
     """The fleet loop's clock for in-process vehicles: every tick is run, and ends by
     advancing every vehicle by δT (deterministic)."""
 
-    def __init__(self, vehicles: dict[str, SimVehicle]) -> None:
+    def __init__(
+        self,
+        vehicles: dict[str, SimVehicle | JsbsimVehicle],
+        airframe: list[tuple[Any, ...]] | None = None,
+    ) -> None:
         self.vehicles = vehicles
         self._all = list(vehicles.values())
+        #: JSBSim vehicles log their airframe (attitude, air data, surfaces) every tick
+        self._airframes = [
+            (vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_sample")
+        ]
+        self.airframe = airframe
 
     def begin(self, k: int) -> int:
         return k
@@ -90,6 +109,9 @@ class LockstepClock:
         return veh.reference_state() if reference else veh.latest_state()
 
     def end(self, k: int, last: bool) -> None:
+        if self.airframe is not None:
+            for vid, veh in self._airframes:
+                self.airframe.append((veh.t_s, vid, *veh.airframe_sample()))
         if not last:
             for veh in self._all:
                 veh.advance()
@@ -107,8 +129,10 @@ def run(
     dt = scenario.dt_s
     vehicles = {v.id: make_vehicle(v, dt, scenario.substeps) for v in scenario.vehicles}
     rows = [] if rows is None else rows
-    fleet = run_fleet(scenario, vehicles, LockstepClock(vehicles), rows.append, progress, record)
+    record = record if record is not None else FleetRun()
+    clock = LockstepClock(vehicles, record.airframe)
+    fleet = run_fleet(scenario, vehicles, clock, rows.append, progress, record)
     return RunResult.from_fleet(scenario, rows, fleet, "complete")
 
 
-__all__ = ["LOG_COLUMNS", "LockstepClock", "RunResult", "make_vehicle", "run"]
+__all__ = ["AIRFRAME_COLUMNS", "LOG_COLUMNS", "LockstepClock", "RunResult", "make_vehicle", "run"]
