@@ -17,12 +17,12 @@ CFG = config.resolve("jsbsim/j3cub_c2_turns")
 
 
 #: (config, final |e_l| m, final |e_η| rad, |e_l| after 100 s, |e_η| after 100 s): bounds
-#: set with margin over the measured (C1 0.56 m / 0.006 rad final, 15 m / 0.22 rad worst;
-#: C2 0.01 m / 0.0002, 1.6 m / 0.015; C3 2.6 m / 0.054, 44 m / 0.18 — docs/jsbsim.md)
+#: set with margin over the measured (C1 0.00 m / 0.0002 rad final, 9.0 m / 0.010 rad worst;
+#: C2 0.00 m / 0.0002, 0.8 m / 0.010; C3 2.1 m / 0.046, 3.1 m / 0.064 — docs/jsbsim.md)
 FORMATIONS = [
-    ("jsbsim/j3cub_c1_turns", 2.0, 0.02, 25.0, 0.3),
-    ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 4.0, 0.03),
-    ("jsbsim/j3cub_c3_turns", 5.0, 0.1, 65.0, 0.3),
+    ("jsbsim/j3cub_c1_turns", 0.5, 0.005, 15.0, 0.03),
+    ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 2.5, 0.025),
+    ("jsbsim/j3cub_c3_turns", 4.0, 0.08, 8.0, 0.12),
 ]
 
 
@@ -52,8 +52,7 @@ def test_formation_on_jsbsim(tmp_path, name, fl, fb, ml, mb):
 @pytest.mark.slow
 def test_c2_formation_in_a_steady_crosswind(tmp_path):
     """A 5 m/s wind from the west (across the first leg): the ground-referenced holds fly
-    the formation as in still air.  Measured: RMS 0.90 m / 0.012 rad after 100 s, worst
-    3.6 m / 0.048 rad (still air: 0.54 m / 0.0044 rad)."""
+    the formation almost as in still air (docs/jsbsim.md has the measured figures)."""
     out = tmp_path / "run"
     args = ["--set", "wind.east_mps=5.0", "--out", str(out), "--quiet", "--no-plots"]
     assert main(["simulate", str(CFG), *args]) == 0

@@ -238,8 +238,51 @@ def _jsbsim_settings(
     return settings
 
 
-def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
-    """Validate a parsed TOML document and build the scenario."""
+#: the speed correction whose duration on a rate-limited speed channel sets the mapping's
+#: equivalent speed lag when a profile drives it (docs/jsbsim.md)
+LEAD_SPEED_STEP_MPS = 1.0
+
+
+def _hold_settings(raw: Any, path: str, base_dir: Path | None) -> HoldMappingSettings:
+    """A controller's hold mapping; ``profile = "FILE"`` (a `uavform identify` profile,
+    relative to the scenario's directory) supplies the lead time constants, the dead time
+    to compensate and the speed-rate limits — keys given beside it override the profile."""
+    if not isinstance(raw, Mapping) or "profile" not in raw:
+        return build(HoldMappingSettings, raw, path)
+    from uavform.profile import from_toml
+
+    rest = {k: v for k, v in raw.items() if k != "profile"}
+    ppath = f"{path}.profile"
+    name = _convert(str, raw["profile"], ppath)
+    file = Path(name) if base_dir is None else base_dir / name
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(ppath, name, f"a readable profile file ({e.strerror}: {file})") from None
+    try:
+        prof = from_toml(text)
+    except InvalidValueError as e:
+        raise ConfigError(f"{ppath}:{e.field}", e.value, e.allowed) from None
+    sp, tr = prof.speed, prof.turn_rate
+    # a rate-limited speed channel answers a small correction ΔV in about ΔV / a on top of
+    # its lag: the lead uses that equivalent lag for a correction of LEAD_SPEED_STEP_MPS
+    rates = [r for r in (sp.rate_up_mps2, sp.rate_down_mps2) if r is not None]
+    tau_v = sp.tau_s + (LEAD_SPEED_STEP_MPS / min(rates) if rates else 0.0)
+    base: dict[str, Any] = {
+        "tau_speed_s": tau_v,
+        "tau_turn_s": tr.tau_s,
+        "dead_time_s": max(sp.dead_time_s, tr.dead_time_s),
+    }
+    if sp.rate_up_mps2 is not None:
+        base["max_accel_mps2"] = sp.rate_up_mps2
+    if sp.rate_down_mps2 is not None:
+        base["max_decel_mps2"] = sp.rate_down_mps2
+    return build(HoldMappingSettings, {**base, **rest}, path)
+
+
+def scenario_from_dict(data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
+    """Validate a parsed TOML document and build the scenario (``base_dir``: where the
+    file was, for the paths it names — profiles)."""
     _check_keys(data, _TOP_KEYS, "")
     sc = _require(data, "scenario", "", "a [scenario] table")
     _check_keys(sc, _SCENARIO_KEYS, "scenario")
@@ -381,7 +424,7 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
         _, settings_cls = registry.lookup(ctype, f"{cpath}.type")
         settings = build(settings_cls, c.get("settings", {}), f"{cpath}.settings")
         period = _convert(float, c.get("period_s", dt), f"{cpath}.period_s")
-        hold = build(HoldMappingSettings, c.get("hold", {}), f"{cpath}.hold")
+        hold = _hold_settings(c.get("hold", {}), f"{cpath}.hold", base_dir)
         governor = build(GovernorSettings, c.get("governor", {}), f"{cpath}.governor")
         fallback = None
         if "fallback" in f:
@@ -523,7 +566,7 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
     for text in overrides:
         parts, value = parse_override(text)
         apply_override(data, parts, value)
-    return scenario_from_dict(data)
+    return scenario_from_dict(data, Path(path).parent)
 
 
 def zenoh_table(path: str | Path, overrides: Iterable[str] = ()) -> dict[str, Any]:
@@ -545,6 +588,7 @@ def bundled() -> dict[str, Path]:
     return {
         str(p.relative_to(CONFIG_ROOT).with_suffix("")): p
         for p in sorted(CONFIG_ROOT.rglob("*.toml"))
+        if "profiles" not in p.relative_to(CONFIG_ROOT).parts  # vehicle profiles, not scenarios
     }
 
 
