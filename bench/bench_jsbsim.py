@@ -14,7 +14,8 @@ import time
 from uavform.app import config
 from uavform.app.runner import run
 
-BASE = config.load_dict(config.resolve("jsbsim/j3cub_c2_turns"))
+CFG = config.resolve("jsbsim/j3cub_c2_turns")
+BASE = config.load_dict(CFG)
 
 
 def scenario(n: int, duration_s: float = 60.0):
@@ -31,7 +32,7 @@ def scenario(n: int, duration_s: float = 60.0):
         f = copy.deepcopy(form)
         f["leader"], f["follower"] = ("leader" if i == 1 else f"w{i - 1}"), f"w{i}"
         data["formation"].append(f)
-    return config.scenario_from_dict(data)
+    return config.scenario_from_dict(data, CFG.parent)
 
 
 def main(argv: list[str]) -> None:

@@ -38,7 +38,8 @@ def main() -> None:
     ap.add_argument("--profile", required=True, help="profile.toml from `uavform identify`")
     ap.add_argument("--out", default="jsbsim-vs-first-order.png")
     args = ap.parse_args()
-    data = config.load_dict(config.resolve(args.config))
+    path = config.resolve(args.config)
+    data = config.load_dict(path)
     profile = from_toml(Path(args.profile).read_text(encoding="utf-8"))
     model = copy.deepcopy(data)
     params = dataclasses.asdict(profile.holding_params())
@@ -48,8 +49,8 @@ def main() -> None:
         v["autopilot"] = params
     model.pop("wind", None)
     runs = {
-        "JSBSim": run(config.scenario_from_dict(data)),
-        "first-order model (identified)": run(config.scenario_from_dict(model)),
+        "JSBSim": run(config.scenario_from_dict(data, path.parent)),
+        "first-order model (identified)": run(config.scenario_from_dict(model, path.parent)),
     }
     import matplotlib
 

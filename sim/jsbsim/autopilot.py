@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from uavform.errors import InvalidValueError
 from uavform.types import HoldCommand, require_finite
@@ -109,9 +110,9 @@ class AirframeLimits:
         return GRAVITY_MPS2 * math.tan(self.bank_limit_rad) / max(airspeed_mps, 1.0)
 
 
-@dataclass(frozen=True, slots=True)
-class AirframeSample:
-    """What the autopilot's sensors give it (body rates p, q, r; Euler angles; air data)."""
+class AirframeSample(NamedTuple):
+    """What the autopilot's sensors give it (body rates p, q, r; Euler angles; air data).
+    A named tuple: one is built at every FDM step (immutable, and cheap to build)."""
 
     airspeed_mps: float
     alt_m: float
@@ -128,10 +129,10 @@ class AirframeSample:
     course_rate_rad_s: float | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class Surfaces:
+class Surfaces(NamedTuple):
     """Normalised surface and throttle commands (JSBSim's fcs/*-cmd-norm conventions:
-    aileron +1 rolls right, elevator −1 pitches up, rudder +1 yaws left)."""
+    aileron +1 rolls right, elevator −1 pitches up, rudder +1 yaws left).  A named tuple:
+    one is built at every FDM step."""
 
     aileron: float
     elevator: float

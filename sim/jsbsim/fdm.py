@@ -268,7 +268,7 @@ class JsbsimAircraft:
 
     def raw(self) -> tuple[float, ...]:
         """The sampled properties, in the order of ``_SAMPLE`` (JSBSim units)."""
-        return tuple(r() for r in self._read)
+        return tuple([r() for r in self._read])
 
     @staticmethod
     def airframe_sample(
