@@ -143,6 +143,8 @@ class Scenario:
     substeps: int
     vehicles: tuple[VehicleSpec, ...]
     followers: tuple[FollowerSpec, ...]
+    #: the acquisition time: the summary's RMS / max formation errors count from here
+    metrics_from_s: float = 0.0
     graph: FormationGraph = field(init=False)
 
     def __post_init__(self) -> None:
@@ -162,6 +164,14 @@ class Scenario:
             raise ConfigError("control_period_s", self.dt_s, "a finite number > 0")
         if not (math.isfinite(self.duration_s) and self.duration_s >= self.dt_s):
             raise ConfigError("duration_s", self.duration_s, f">= control_period_s ({self.dt_s})")
+        if not (
+            math.isfinite(self.metrics_from_s) and 0.0 <= self.metrics_from_s < self.duration_s
+        ):
+            raise ConfigError(
+                "scenario.metrics_from_s",
+                self.metrics_from_s,
+                f"in [0, duration_s ({self.duration_s}))",
+            )
         for i, f in enumerate(self.followers):
             d = f.controller.hold.dead_time_s
             if d > 0.0 and round(d / f.controller.period_s) < 1:

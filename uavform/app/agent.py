@@ -86,6 +86,12 @@ class FollowerSummary:
     control_energy: float
     saturated_fraction: float
     events: dict[str, int]
+    #: formation errors from ``metrics_from_s`` (the scenario's acquisition time) on
+    metrics_from_s: float = 0.0
+    rms_range_error_m: float = math.nan
+    rms_bearing_error_rad: float = math.nan
+    max_abs_range_error_m: float = math.nan
+    max_abs_bearing_error_rad: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -168,6 +174,7 @@ class FollowerAgent:
         "leader_schedule",
         "link_mode",
         "memory",
+        "metrics_from_s",
         "name",
         "plan_dt_s",
         "predictor",
@@ -190,8 +197,10 @@ class FollowerAgent:
         own: VehicleState,
         leader_schedule: tuple[ScheduleSegment, ...] = (),
         successor: FollowerSpec | None = None,
+        metrics_from_s: float = 0.0,
     ) -> None:
         self.spec = spec
+        self.metrics_from_s = metrics_from_s
         self.vid = spec.follower
         self.leader = spec.leader
         self.name = spec.controller.type
@@ -253,6 +262,12 @@ class FollowerAgent:
             "n": 0,
             "settled_from": None,
             "last_row": None,
+            # errors from metrics_from_s on: Σe_l², Σe_η², n, max|e_l|, max|e_η|
+            "m_l2": 0.0,
+            "m_b2": 0.0,
+            "m_n": 0,
+            "m_lmax": 0.0,
+            "m_bmax": 0.0,
         }
 
     def due(self, k: int) -> bool:
@@ -433,6 +448,12 @@ class FollowerAgent:
             s["max_w"] = abs(w)
         if rng < s["min_range"]:
             s["min_range"] = rng
+        if t >= self.metrics_from_s - 1e-9:
+            s["m_l2"] += e_l * e_l
+            s["m_b2"] += e_b * e_b
+            s["m_n"] += 1
+            s["m_lmax"] = max(s["m_lmax"], abs(e_l))
+            s["m_bmax"] = max(s["m_bmax"], abs(e_b))
         if abs(e_l) < SETTLE_RANGE_M and abs(e_b) < SETTLE_BEARING_RAD:
             if s["settled_from"] is None:
                 s["settled_from"] = t
@@ -463,6 +484,11 @@ class FollowerAgent:
             control_energy=s["energy"],
             saturated_fraction=s["sat"] / max(1, s["n"]),
             events=dict(sorted(s["events"].items())),
+            metrics_from_s=self.metrics_from_s,
+            rms_range_error_m=math.sqrt(s["m_l2"] / s["m_n"]) if s["m_n"] else math.nan,
+            rms_bearing_error_rad=math.sqrt(s["m_b2"] / s["m_n"]) if s["m_n"] else math.nan,
+            max_abs_range_error_m=s["m_lmax"] if s["m_n"] else math.nan,
+            max_abs_bearing_error_rad=s["m_bmax"] if s["m_n"] else math.nan,
         )
 
 

@@ -149,7 +149,9 @@ def _join(path: str, key: str) -> str:
 # ------------------------------------------------------------------------------------------
 # scenario schema
 
-_SCENARIO_KEYS = {"name", "description", "duration_s", "control_period_s", "integrator_substeps"}
+_SCENARIO_KEYS = {
+    "name", "description", "duration_s", "control_period_s", "integrator_substeps", "metrics_from_s"
+}  # fmt: skip
 _VEHICLE_KEYS = {
     "id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink", "model", "jsbsim",
     "shaping",
@@ -478,6 +480,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: Path | None = None) ->
             substeps,
             tuple(vehicles),
             tuple(followers),
+            _convert(float, sc.get("metrics_from_s", 0.0), "scenario.metrics_from_s"),
         )
     except ConfigError:
         raise

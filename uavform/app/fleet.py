@@ -145,7 +145,7 @@ def run_fleet(
                     continue
                 agents[vid] = FollowerAgent(
                     f, dt, limits[vid], initial[vid], scripted.get(f.leader, ()),
-                    successors.get(f.leader),
+                    successors.get(f.leader), scenario.metrics_from_s,
                 )  # fmt: skip
             fleet.initial_states.update(initial)
         for vid in order:

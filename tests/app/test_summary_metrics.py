@@ -1,0 +1,39 @@
+"""The summary's acceptance metrics: RMS and max formation errors from the acquisition time
+(``scenario.metrics_from_s``), checked against the log they summarise."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from uavform.app import config
+from uavform.app.runner import run
+
+CFG = config.resolve("thesis/ch4_c2_turns")
+
+
+@pytest.mark.parametrize("t0", [0.0, 40.0])
+def test_rms_and_max_errors_from_the_acquisition_time(t0):
+    sc = config.load(
+        CFG, ["scenario.duration_s=80.0", "scenario.control_period_s=0.05",
+              f"scenario.metrics_from_s={t0}"],
+    )  # fmt: skip
+    res = run(sc)
+    wing = res.followers["wing"].as_dict()
+    rows = [r for r in res.rows if r[1] == "wing" and r[0] >= t0 - 1e-9]
+    el = [r[14] for r in rows]
+    eb = [r[15] for r in rows]
+    assert wing["metrics_from_s"] == t0
+    assert wing["rms_range_error_m"] == pytest.approx(math.sqrt(sum(e * e for e in el) / len(el)))
+    assert wing["rms_bearing_error_rad"] == pytest.approx(
+        math.sqrt(sum(e * e for e in eb) / len(eb))
+    )
+    assert wing["max_abs_range_error_m"] == pytest.approx(max(abs(e) for e in el))
+    assert wing["max_abs_bearing_error_rad"] == pytest.approx(max(abs(e) for e in eb))
+
+
+def test_acquisition_time_must_lie_inside_the_run():
+    with pytest.raises(config.ConfigError) as err:
+        config.load(CFG, ["scenario.metrics_from_s=500.0"])
+    assert err.value.field == "scenario.metrics_from_s"
