@@ -13,7 +13,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sim.sitl.config import Firmware, GeoPoint, PlantParams, SitlConfig
+from sim.sitl.config import (
+    DEFAULT_JSBSIM_AIRCRAFT,
+    JSBSIM_PHYSICS_DT_S,
+    Firmware,
+    GeoPoint,
+    PlantParams,
+    SitlConfig,
+)
 from sim.sitl.firmware import (
     MAV_CMD_GUIDED_CHANGE_ALTITUDE,
     MAV_CMD_GUIDED_CHANGE_HEADING,
@@ -30,7 +37,12 @@ from uavform.types import VehicleLimits
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``sitl`` options (values are validated by :func:`run`, one line per error)."""
-    parser.add_argument("--model", required=True, help="holding | unicycle")
+    parser.add_argument(
+        "--model",
+        required=True,
+        help="holding | unicycle | jsbsim[:AIRCRAFT] (a JSBSim aircraft under the JSBSim "
+        "holding autopilot's inner loops, firmware arduplane; default aircraft J3Cub)",
+    )
     parser.add_argument(
         "--firmware", default=None, help="arduplane | ardurover | arducopter (default: by model)"
     )
@@ -160,18 +172,64 @@ def _parse_physical(args: argparse.Namespace):
     return initial, limits, params, plant
 
 
+def _parse_model(text: str) -> tuple[str, str]:
+    """(model, JSBSim aircraft) of ``--model``: holding, unicycle, jsbsim[:AIRCRAFT]."""
+    name, colon, aircraft = str(text).partition(":")
+    if name == "jsbsim":
+        from sim.jsbsim.aircraft import CATALOG
+
+        aircraft = aircraft if colon else DEFAULT_JSBSIM_AIRCRAFT
+        if aircraft not in CATALOG:
+            raise InvalidValueError(
+                "--model", text, "jsbsim[:AIRCRAFT] with AIRCRAFT one of " + ", ".join(CATALOG)
+            )
+        return name, aircraft
+    if colon or name not in ("holding", "unicycle"):
+        raise InvalidValueError("--model", text, "holding | unicycle | jsbsim[:AIRCRAFT]")
+    return name, DEFAULT_JSBSIM_AIRCRAFT
+
+
+def _check_jsbsim_options(args: argparse.Namespace, firmware: Firmware) -> None:
+    """What a JSBSim plane cannot take: another firmware, the holding model's settings."""
+    if firmware is not Firmware.ARDUPLANE:
+        raise InvalidValueError(
+            "--firmware", firmware.value, "arduplane with --model jsbsim (or no --firmware)"
+        )
+    for opt, given in (
+        ("--ideal", args.ideal),
+        ("--roll-limit-deg", getattr(args, "roll_limit_deg", None) is not None),
+        ("--time-constants", getattr(args, "time_constants", None) is not None),
+    ):
+        if given:
+            raise InvalidValueError(
+                opt, "set", "absent with --model jsbsim (the response is the aircraft's)"
+            )
+
+
+def _check_jsbsim_trim(cfg: SitlConfig, text: str) -> None:
+    """Trim the aircraft at ``--initial`` once, before anything listens."""
+    from sim.sitl.jsbsim_plant import check_start
+
+    try:
+        check_start(cfg)
+    except InvalidValueError as exc:
+        allowed = f"an initial state the {cfg.aircraft} can be trimmed at"
+        raise InvalidValueError("--initial", text, f"{allowed} ({exc.allowed})") from None
+
+
 def _parse(args: argparse.Namespace) -> _Opts:
-    if args.model not in ("holding", "unicycle"):
-        raise InvalidValueError("--model", args.model, "holding | unicycle")
-    fw_text = args.firmware or ("arduplane" if args.model == "holding" else "ardurover")
+    model, aircraft = _parse_model(args.model)
+    fw_text = args.firmware or ("ardurover" if model == "unicycle" else "arduplane")
     try:
         firmware = Firmware(fw_text)
     except ValueError:
         raise InvalidValueError(
             "--firmware", fw_text, "arduplane | ardurover | arducopter"
         ) from None
-    if firmware is Firmware.ARDUPLANE and args.model == "unicycle":
+    if firmware is Firmware.ARDUPLANE and model == "unicycle":
         raise InvalidValueError("--model", args.model, "holding with --firmware arduplane")
+    if model == "jsbsim":
+        _check_jsbsim_options(args, firmware)
     parts = str(args.home).split(",")
     home_allowed = "LAT,LON,ALT: lat in [-90, 90], lon in [-180, 180] degrees, alt in m"
     if len(parts) != 3:
@@ -237,7 +295,8 @@ def _parse(args: argparse.Namespace) -> _Opts:
             tlog = f"{stem}-{sysid + i}.{ext}" if dot else f"{tlog}-{sysid + i}"
         try:  # cross-field checks (e.g. the initial speed within the airspeed limits)
             cfg = SitlConfig(
-                model=args.model,
+                model=model,
+                aircraft=aircraft,
                 firmware=firmware,
                 home=home,
                 port=port + i,
@@ -252,11 +311,14 @@ def _parse(args: argparse.Namespace) -> _Opts:
                 limits=limits,
                 params=params,
                 plant=plant,
+                **({"physics_dt_s": JSBSIM_PHYSICS_DT_S} if model == "jsbsim" else {}),
             )
         except InvalidValueError as exc:
             name = "--initial" if exc.field.startswith("initial") else f"--{exc.field}"
             raise InvalidValueError(name, exc.value, exc.allowed) from None
         configs.append(cfg)
+    if model == "jsbsim" and args.airborne and initial is not None:
+        _check_jsbsim_trim(configs[0], args.initial)
     return _Opts(
         configs,
         duration,
@@ -347,9 +409,13 @@ def _hold_initial(server: SitlServer) -> None:
                 continue
             hdg_deg = math.degrees(init.heading_rad) % 360.0
             hdg_deg = 0.0 if hdg_deg >= 360.0 else hdg_deg
+            # the airspeed it flies now (= the initial speed, but for a JSBSim aircraft,
+            # trimmed at the initial *true* airspeed: its EAS), within the airspeed limits
+            lim = emu.limits
+            eas = min(max(emu.airspeed_mps(), lim.min_speed_mps), lim.max_speed_mps)
             for c in (
                 Command(MAV_CMD_GUIDED_CHANGE_HEADING, 0, 1.0, hdg_deg, 2.0, 0.0, 0, 0, 0.0),
-                Command(MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0.0, init.speed_mps, 0.0, 0.0, 0, 0, 0.0),
+                Command(MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0.0, eas, 0.0, 0.0, 0, 0, 0.0),
                 Command(MAV_CMD_GUIDED_CHANGE_ALTITUDE, 3, 0.0, 0.0, 0.0, 0.0, 0, 0, init.alt_m),
             ):
                 emu.handle_command(c)
@@ -368,6 +434,9 @@ def run(args: argparse.Namespace) -> int:
     server = SitlServer(opts.configs)
     try:
         server.start()
+    except InvalidValueError as exc:  # e.g. an aircraft that cannot be started there
+        print(f"uavform sitl: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         if exc.filename is not None:  # the telemetry log, not a socket
             what = f"--tlog: got {exc.filename!r}; allowed: a writable file path"
@@ -385,9 +454,10 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
     first = opts.configs[0]
+    model = f"jsbsim:{first.aircraft}" if first.model == "jsbsim" else first.model
     print(
         f"uavform sitl: {len(opts.configs)} {first.firmware.value} vehicle(s) "
-        f"({first.model}) on udp 127.0.0.1:{server.vehicles[0].port}"
+        f"({model}) on udp 127.0.0.1:{server.vehicles[0].port}"
         f"{'-' + str(server.vehicles[-1].port) if len(opts.configs) > 1 else ''}, "
         f"speedup {first.speedup:g}",
         flush=True,

@@ -88,7 +88,22 @@ class PlantParams:
         )
 
 
-MODELS = ("holding", "unicycle")
+MODELS = ("holding", "unicycle", "jsbsim")
+#: the lowest ``--airborne`` start of a JSBSim plane, m above home (as in lockstep)
+JSBSIM_MIN_AIR_START_ALT_M = 30.0
+#: the JSBSim aircraft a ``model = "jsbsim"`` SITL plane flies when none is named
+DEFAULT_JSBSIM_AIRCRAFT = "J3Cub"
+#: the physics step of a JSBSim SITL plane (``uavform sitl --model jsbsim``): one FDM step
+#: of 10 ms (100 Hz, as in lockstep), a whole divisor of the usual control periods
+JSBSIM_PHYSICS_DT_S = 0.01
+
+
+def jsbsim_aircraft_defaults(aircraft: str):
+    """The catalogued defaults of a JSBSim aircraft (imported only when one is used:
+    loading sim.jsbsim loads the JSBSim library)."""
+    from sim.jsbsim.aircraft import defaults_for
+
+    return defaults_for(aircraft)
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +130,8 @@ class SitlConfig:
     telemetry_cap_hz: float = 25.0
     guided_timeout_s: float = 3.0
     physics_dt_s: float = 0.02
+    #: model "jsbsim": the aircraft (an aircraft of sim.jsbsim.CATALOG)
+    aircraft: str = DEFAULT_JSBSIM_AIRCRAFT
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -123,6 +140,12 @@ class SitlConfig:
             raise InvalidValueError(
                 "firmware", self.firmware, " | ".join(f.value for f in Firmware)
             )
+        if self.model == "jsbsim":
+            jsbsim_aircraft_defaults(self.aircraft)  # InvalidValueError naming "aircraft"
+            if self.firmware is not Firmware.ARDUPLANE:
+                raise InvalidValueError(
+                    "firmware", self.firmware.value, "arduplane (a JSBSim aircraft is a plane)"
+                )
         if not (isinstance(self.port, int) and 0 <= self.port <= 65535):
             raise InvalidValueError("port", self.port, "an integer in [0, 65535] (0 = any free)")
         for name in ("sysid", "compid"):
@@ -160,6 +183,28 @@ class SitlConfig:
                     v,
                     f"within the airspeed limits [{lim.min_speed_mps}, {lim.max_speed_mps}]",
                 )
+            if self.model == "jsbsim":
+                self._check_jsbsim_start()
+
+    def _check_jsbsim_start(self) -> None:
+        """An air start the aircraft's autopilot holds (the trim is the CLI's check)."""
+        init = self.initial
+        assert init is not None
+        d = jsbsim_aircraft_defaults(self.aircraft)
+        floor = max(d.limits.min_airspeed_mps, self.effective_limits.min_speed_mps)
+        if init.speed_mps < floor:
+            raise InvalidValueError(
+                "initial.speed_mps",
+                init.speed_mps,
+                f">= the {self.aircraft}'s lowest hold speed {floor:g} m/s "
+                f"(true airspeed; stall {d.stall_speed_mps:g} m/s)",
+            )
+        if init.alt_m < JSBSIM_MIN_AIR_START_ALT_M:
+            raise InvalidValueError(
+                "initial.alt_m",
+                init.alt_m,
+                f">= {JSBSIM_MIN_AIR_START_ALT_M:g} m above home (a JSBSim air start)",
+            )
 
     @property
     def effective_limits(self) -> VehicleLimits:
@@ -181,10 +226,27 @@ class SitlConfig:
                 max_speed_mps=2.0,
                 max_turn_rate_rad_s=math.radians(90.0),
             )
+        if self.model == "jsbsim":
+            # the aircraft's hold envelope; |ω| = its bank limit at its lowest hold speed
+            air = jsbsim_aircraft_defaults(self.aircraft).limits
+            return VehicleLimits(
+                min_speed_mps=air.min_airspeed_mps,
+                max_speed_mps=air.max_airspeed_mps,
+                max_turn_rate_rad_s=air.max_turn_rate_rad_s(air.min_airspeed_mps),
+                max_climb_rate_mps=air.max_climb_rate_mps,
+                max_sink_rate_mps=air.max_sink_rate_mps,
+            )
         return VehicleLimits()
 
     @property
     def effective_plant(self) -> PlantParams:
+        if self.model == "jsbsim":
+            # the firmware's settings (GUIDED_P, loiter, take-off, ...); LIM_ROLL = the
+            # aircraft's bank limit; the response itself is JSBSim's
+            from dataclasses import replace
+
+            bank = jsbsim_aircraft_defaults(self.aircraft).limits.bank_limit_rad
+            return replace(self.plant or PlantParams(), roll_limit_rad=bank)
         if self.plant is not None:
             return self.plant if self.realistic else _idealise(self.plant)
         return PlantParams() if self.realistic else PlantParams.ideal()

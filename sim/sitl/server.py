@@ -72,7 +72,7 @@ class SitlVehicleHandle:
     @property
     def time_boot_ms(self) -> int:
         with self._server._lock:
-            return int(self._v.emu.t_s * 1000.0)
+            return round(self._v.emu.t_s * 1000.0)
 
     @property
     def stats(self) -> SitlStats:
@@ -109,7 +109,9 @@ class SitlServer:
         self.loop_passes = 0
         self.late_s = 0.0  # worst lag of the simulation behind real time (× speedup)
         self.stepped = False  # True from the first step(): vehicle time moves by steps only
-        self._step_req: tuple[int, int, threading.Event] | None = None
+        self._step_req: tuple[float, int, threading.Event] | None = None
+        #: sysid -> vehicle seconds asked for but not yet stepped (less than a physics step)
+        self._step_debt: dict[int, float] = {}
         self.error: BaseException | None = None
 
     # -- lifecycle --------------------------------------------------------------------
@@ -171,7 +173,9 @@ class SitlServer:
 
     def step(self, dt_s: float, seq: int, timeout_s: float = 10.0) -> bool:
         """Switch to (or stay in) the stepped clock and advance every vehicle by ``dt_s``
-        (rounded to whole physics steps; 0 only re-sends the state): first every datagram
+        (in whole physics steps: the remainder is carried to the next step, so vehicle time
+        keeps up with the time asked for — a 0.05 s period on 0.02 s physics steps is 2, 3,
+        2, 3, ... steps; 0 only re-sends the state): first every datagram
         already received is handled (commands sent before the step act on it), then the
         physics is stepped with the telemetry that falls due, then the barrier with
         ``seq`` goes to every peer.  Blocks until done; False if the loop did not finish it
@@ -183,8 +187,7 @@ class SitlServer:
         done = threading.Event()
         with self._lock:
             self.stepped = True
-            n = [round(dt_s / v.cfg.physics_dt_s) for v in self._vehicles]
-            self._step_req = (max(n, default=0), seq, done)
+            self._step_req = (dt_s, seq, done)
         with contextlib.suppress(OSError):
             self._wake_w.send(b"s")
         return done.wait(timeout_s)
@@ -201,6 +204,11 @@ class SitlServer:
                 # time_boot_ms, so a client does not take it for the sample it already has
                 v.emu.t_s += v.cfg.physics_dt_s
                 v.next_due = dict.fromkeys(v.interval_s, v.emu.t_s)
+                # the geodetic linearisation point too (it follows the path flown): the
+                # reset state is encoded as it would be at a fresh start
+                v.geo_ref = None
+                v.geo_cache = (-1.0, (0.0, 0.0, 0.0))
+            self._step_debt.clear()
 
     # -- loop ---------------------------------------------------------------------------
     def _run(self, ready: threading.Event) -> None:
@@ -262,18 +270,21 @@ class SitlServer:
             req, self._step_req = self._step_req, None
         if req is None:
             return
-        n, seq, done = req
+        dt_s, seq, done = req
         for v in self._vehicles:  # what was sent before the step acts on it
             self._drain(v)
         with self._lock:
             for v in self._vehicles:
                 dt = v.cfg.physics_dt_s
+                owed = self._step_debt.get(v.cfg.sysid, 0.0) + dt_s
+                n = math.floor(owed / dt + 1e-9)
+                self._step_debt[v.cfg.sysid] = owed - n * dt
                 for _ in range(n):
                     v.emu.step(dt)
                     v.emit_due()
                 if n == 0:
                     v.emit_due()
-                t_ms = int(v.emu.t_s * 1000.0) & 0xFFFFFFFF  # as build() stamps
+                t_ms = round(v.emu.t_s * 1000.0) & 0xFFFFFFFF  # as build() stamps
                 v.send(mav.MAVLink_named_value_int_message(t_ms, LOCKSTEP_NAME.encode(), seq))
             self.loop_passes += 1
             self._cond.notify_all()

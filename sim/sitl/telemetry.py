@@ -153,7 +153,7 @@ class TelemetryEncoder:
     # -- telemetry -----------------------------------------------------------------------
     def build(self, mid: int) -> Any:
         emu = self.emu
-        t_ms = int(emu.t_s * 1000.0) & 0xFFFFFFFF
+        t_ms = round(emu.t_s * 1000.0) & 0xFFFFFFFF  # round: t_s accumulates float steps
         fw = self.cfg.firmware
         if mid == HEARTBEAT:
             vtype = {
@@ -205,7 +205,7 @@ class TelemetryEncoder:
             lat, lon, alt = self.geo() if fix >= 3 else (0.0, 0.0, 0.0)
             cog = hdg_cdeg if abs(st.speed_mps) > 0.1 else 0
             return mav.MAVLink_gps_raw_int_message(
-                int(emu.t_s * 1e6), fix, round(lat * 1e7), round(lon * 1e7),
+                round(emu.t_s * 1e6), fix, round(lat * 1e7), round(lon * 1e7),
                 round(alt * 1000.0), 121 if fix >= 3 else 9999, 200 if fix >= 3 else 9999,
                 round(abs(st.speed_mps) * 100.0), cog, 10 if fix >= 3 else 0,
             )  # fmt: skip
@@ -213,7 +213,7 @@ class TelemetryEncoder:
             h = self.cfg.home
             return mav.MAVLink_home_position_message(
                 round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_amsl_m * 1000),
-                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(emu.t_s * 1e6),
+                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, round(emu.t_s * 1e6),
             )  # fmt: skip
         if mid == EXTENDED_SYS_STATE:
             landed = mav.MAV_LANDED_STATE_IN_AIR if emu.flying else mav.MAV_LANDED_STATE_ON_GROUND

@@ -272,7 +272,9 @@ def test_external_vehicle_is_brought_up_from_the_ground(tmp_path):
         firmware=sitl.Firmware.ARDUPLANE,
         home=sitl.GeoPoint(*DEFAULT_HOME),
         port=0,
-        speedup=10.0,
+        # 4× (not 10×): an external vehicle runs on the real-time clock, whose 25 ms ticks a
+        # loaded CI machine still keeps (at 10 ms it missed half of them once: 18.9 m off)
+        speedup=4.0,
         prearm_s=3.0,
         realistic=False,
     )
@@ -281,7 +283,7 @@ def test_external_vehicle_is_brought_up_from_the_ground(tmp_path):
         assert not h.armed and not h.flying
         out = tmp_path / "ext"
         rc = main(
-            ["simulate", "ch4_c1_circle", "--via", "mavlink", "--ideal", "--speedup", "10",
+            ["simulate", "ch4_c1_circle", "--via", "mavlink", "--ideal", "--speedup", "4",
              "--out", str(out), "--no-plots", "--quiet",
              "--set", "scenario.duration_s=40", "--set", "scenario.control_period_s=0.1",
              "--set", "vehicles.leader.initial.alt_m=100.0",

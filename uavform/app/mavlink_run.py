@@ -49,7 +49,7 @@ from uavform.app.runner import RunResult
 from uavform.app.signals import sigterm_as_interrupt
 from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.errors import InvalidValueError, LinkError, UavformError
-from uavform.scenario import Scenario, VehicleSpec
+from uavform.scenario import AirframeModel, Scenario, VehicleSpec
 from uavform.types import HoldCommand, VehicleKind
 
 #: smallest control period (vehicle time) carried over MAVLink: ArduPlane telemetry is
@@ -160,11 +160,13 @@ def make_adapter(
     )
     extra: dict[str, Any] = {}
     if firmware == "arduplane":
-        extra["turn"] = (
-            PlaneTurnHold(turn_gain=REALISTIC_TURN_GAIN, eas2tas=1.0)  # V is ground speed
-            if realistic
-            else PlaneTurnHold(lead_rad=IDEAL_HEADING_LEAD_RAD)
-        )
+        if v.model is AirframeModel.JSBSIM:
+            # a JSBSim aircraft turns coordinated: ω = g·tan φ / V, gain 1 (not ArduPlane's)
+            extra["turn"] = PlaneTurnHold(turn_gain=1.0, eas2tas=1.0)
+        elif realistic:
+            extra["turn"] = PlaneTurnHold(turn_gain=REALISTIC_TURN_GAIN, eas2tas=1.0)
+        else:
+            extra["turn"] = PlaneTurnHold(lead_rad=IDEAL_HEADING_LEAD_RAD)
     return connect_autopilot(firmware, cfg, **extra)
 
 

@@ -96,9 +96,7 @@ class LockstepClock:
         self.vehicles = vehicles
         self._all = list(vehicles.values())
         #: JSBSim vehicles log their airframe (attitude, air data, surfaces) every tick
-        self._airframes = [
-            (vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_sample")
-        ]
+        self._airframes = [(vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_sample")]
         self.airframe = airframe
 
     def begin(self, k: int) -> int:

@@ -13,8 +13,8 @@ import sys
 import tempfile
 import time
 
-from uavform.errors import LinkError
-from uavform.scenario import VehicleSpec
+from uavform.errors import InvalidValueError, LinkError
+from uavform.scenario import AirframeModel, VehicleSpec
 from uavform.types import VehicleKind
 
 #: ideal plant: bank limit wide enough for |ω| = 0.5 rad/s at 35 m/s (60.7°)
@@ -150,6 +150,21 @@ class SitlProcess(ChildProcess):
         return rc
 
 
+def check_jsbsim_over_mavlink(v: VehicleSpec) -> None:
+    """What of a ``model = "jsbsim"`` vehicle's settings the SITL flies: the aircraft with
+    its catalogued autopilot, in still air, at the SITL's FDM rate (≥ 100 Hz).  Anything
+    else would be dropped silently: refused, naming the field."""
+    s = v.jsbsim
+    path = f"vehicles.{v.id}.jsbsim"
+    if s.gains is not None:
+        raise InvalidValueError(f"{path}.gains", "set", "absent over MAVLink (the aircraft's)")
+    if s.limits is not None:
+        raise InvalidValueError(f"{path}.limits", "set", "absent over MAVLink (the aircraft's)")
+    w = s.wind
+    if (w.north_mps, w.east_mps, w.down_mps) != (0.0, 0.0, 0.0) or w.turbulence.value != "none":
+        raise InvalidValueError("wind", "set", "absent over MAVLink (the SITL flies in still air)")
+
+
 def sitl_argv(
     v: VehicleSpec,
     port: int,
@@ -161,6 +176,12 @@ def sitl_argv(
     """The command line of a spawned SITL vehicle for ``v``."""
     i, lim, ap = v.initial, v.limits, v.autopilot
     plane = v.kind is VehicleKind.FIXED_WING
+    jsbsim = v.model is AirframeModel.JSBSIM
+    if jsbsim:
+        check_jsbsim_over_mavlink(v)
+        model = f"jsbsim:{v.jsbsim.aircraft}"
+    else:
+        model = "holding" if plane else "unicycle"
 
     def nums(*xs: float) -> str:
         return ",".join(repr(float(x)) for x in xs)
@@ -168,7 +189,7 @@ def sitl_argv(
     # "--opt=value": values may start with "-" (negative coordinates)
     argv = [
         sys.executable, "-m", "sim.sitl",
-        "--model=" + ("holding" if plane else "unicycle"),
+        "--model=" + model,
         "--firmware=" + ("arduplane" if plane else "ardurover"),
         "--home=" + nums(*home),
         f"--port={port}", f"--sysid={sysid}", f"--speedup={float(speedup)!r}",
@@ -178,11 +199,15 @@ def sitl_argv(
         "--limits=" + nums(
             lim.min_speed_mps, lim.max_speed_mps, lim.max_turn_rate_rad_s,
             lim.max_climb_rate_mps, lim.max_sink_rate_mps),
-        "--time-constants=" + nums(ap.tau_speed_s, ap.tau_turn_s, ap.tau_alt_a_s, ap.tau_alt_b_s),
     ]  # fmt: skip
+    if not jsbsim:  # a JSBSim aircraft's response is its own
+        argv.append(
+            "--time-constants="
+            + nums(ap.tau_speed_s, ap.tau_turn_s, ap.tau_alt_a_s, ap.tau_alt_b_s)
+        )
     if plane:
         argv.append("--hold-initial")
-    if ideal:
+    if ideal and not jsbsim:
         argv.append("--ideal")
         if plane:
             argv.append(f"--roll-limit-deg={IDEAL_ROLL_LIMIT_DEG!r}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -31,6 +32,9 @@ from sim.sitl.firmware.base import (
 from sim.sitl.plant import GRAVITY_MPS2, PlaneAirframe, PlaneDemand, PlaneState
 from uavform.types import VehicleState, wrap_pi
 
+if TYPE_CHECKING:
+    from sim.sitl.jsbsim_plant import JsbsimAirframe
+
 
 class PlaneEmulator(Emulator):
     """ArduPlane: TAKEOFF → loiter, GUIDED with the GUIDED_CHANGE_* slew commands and
@@ -42,9 +46,15 @@ class PlaneEmulator(Emulator):
     def __init__(self, cfg: SitlConfig) -> None:
         self.plant = cfg.effective_plant
         lim = cfg.effective_limits
-        self.airframe = PlaneAirframe(
-            self.plant, cfg.effective_params, lim, cfg.physics_dt_s, cfg.realistic
-        )
+        self.airframe: PlaneAirframe | JsbsimAirframe
+        if cfg.model == "jsbsim":
+            from sim.sitl.jsbsim_plant import JsbsimAirframe
+
+            self.airframe = JsbsimAirframe(cfg.aircraft, lim, cfg.physics_dt_s, cfg.home)
+        else:
+            self.airframe = PlaneAirframe(
+                self.plant, cfg.effective_params, lim, cfg.physics_dt_s, cfg.realistic
+            )
         cruise = self.plant.cruise_airspeed_mps
         self.cruise_mps = (
             cruise if cruise is not None else 0.5 * (lim.min_speed_mps + lim.max_speed_mps)
@@ -304,12 +314,20 @@ class PlaneEmulator(Emulator):
                     self.texts.append((mav.MAV_SEVERITY_INFO, "Airborne"))
             return
         self.s = self.airframe.step(self.s, self._demand(dt_s))
+        if getattr(self.airframe, "crashed", False):  # a JSBSim aircraft hit the ground
+            self.texts.append((mav.MAV_SEVERITY_CRITICAL, "Crash: disarming"))
+            self.armed = False
+            self._on_disarm()
 
     def vehicle_state(self) -> VehicleState:
         return self.airframe.vehicle_state(self.s, self.t_s)
 
     def attitude(self) -> tuple[float, float, float, float, float, float]:
         s = self.s
+        fdm = getattr(self.airframe, "attitude", None)  # a JSBSim aircraft's own attitude
+        measured = fdm(s) if self.flying and fdm is not None else None
+        if measured is not None:
+            return measured
         v = max(self.airframe.ground_speed_mps(s), 1.0)
         pitch = math.asin(max(-1.0, min(1.0, s.climb_rate_mps / v))) if self.flying else 0.0
         w = s.turn_rate_rad_s
