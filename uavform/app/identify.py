@@ -6,10 +6,10 @@ The plan is :class:`~uavform.step_plan.StepPlan` (inside the vehicle's limits by
 construction) followed by two short turns at the maximum turn-rate command, at the plan's
 two speeds: where the steady turn rate falls short of the fitted k_ω·ω_c the turn is bank
 limited and φ_max is fitted from it (else the profile has no bank limit).  The test is
-paced by an injectable :class:`IdentifyClock` (lockstep here; a real-time clock fits the
-same interface).  Whatever ends the test — its end, an exception, Ctrl-C — the vehicle is
-sent its trim command again; a vehicle leaving HOLD or losing its link ends it with
-:class:`~uavform.errors.LinkError`.
+paced by an injectable :class:`IdentifyClock` (lockstep here; over MAVLink the stepped-SITL
+and vehicle-time clocks of :mod:`uavform.app.identify_mavlink`).  Whatever ends the test —
+its end, an exception, Ctrl-C — the vehicle is sent its trim command again; a vehicle
+leaving HOLD or losing its link ends it with :class:`~uavform.errors.LinkError`.
 """
 
 from __future__ import annotations
@@ -210,9 +210,11 @@ def _fly(
     plan: IdentifyPlan,
     clock: IdentifyClock,
     progress: Callable[[int, PlanSegment], None] | None,
+    rows: list[tuple[float, ...]] | None = None,
 ) -> list[tuple[float, ...]]:
-    """Fly ``plan`` on ``vehicle``; one row per period (SAMPLE_COLUMNS, segment index)."""
-    rows: list[tuple[float, ...]] = []
+    """Fly ``plan`` on ``vehicle``; one row per period (SAMPLE_COLUMNS, segment index),
+    appended to ``rows`` as they are recorded (a new list if None)."""
+    rows = [] if rows is None else rows
     t0: float | None = None
     seg = -1
     while True:
@@ -264,18 +266,21 @@ def identify_vehicle(
     source: str,
     created_utc: str,
     progress: Callable[[int, PlanSegment], None] | None = None,
+    rows: list[tuple[float, ...]] | None = None,
 ) -> IdentifyResult:
     """Step-test ``vehicle`` about ``trim`` (straight and level) within ``limits``, one
     command per control period ``dt_s`` paced by ``clock``; fit (4.3) and the bank limit.
     ``progress(i, segment)`` is called as each plan segment begins.  The vehicle is sent
-    ``trim`` at the end and on any exception (KeyboardInterrupt included)."""
+    ``trim`` at the end and on any exception (KeyboardInterrupt included).  ``rows``: a
+    list the samples are appended to as they are recorded (SAMPLE_COLUMNS, the segment's
+    index last) — what a caller keeps of a test that stops (:meth:`Samples.of` them)."""
     if not (math.isfinite(dt_s) and dt_s > 0.0):
         raise InvalidValueError("dt_s", dt_s, "a control period > 0")
     plan = IdentifyPlan(plan_settings.step_plan(trim, limits), plan_settings.saturated_turn_s)
     if plan.steps.pre_s < 3 * dt_s:
         raise InvalidValueError("pre_s", plan.steps.pre_s, f">= 3 control periods ({3 * dt_s} s)")
     try:
-        rows = _fly(vehicle, plan, clock, progress)
+        rows = _fly(vehicle, plan, clock, progress, rows)
     except LinkError as e:
         why = _restore(vehicle, trim)
         done = "the trim command was sent again" if why is None else f"trim not restored: {why}"
