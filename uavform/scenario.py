@@ -77,6 +77,30 @@ class MavlinkSpec:
             raise InvalidValueError("takeoff_alt_m", self.takeoff_alt_m, "a number > 0")
 
 
+#: ArduPilot SITL binaries a vehicle may be flown by (``ardupilot = { firmware = ... }``)
+ARDUPILOT_FIRMWARES = ("arduplane", "ardurover")
+
+
+@dataclass(frozen=True, slots=True)
+class ArdupilotSpec:
+    """A vehicle flown by a real ArduPilot SITL binary, spawned per vehicle by
+    ``uavform simulate --via mavlink`` (uavform.app.ardupilot_sitl): ``binary`` a path, or
+    empty for ``$UAVFORM_ARDUPILOT_BIN/<firmware>``; ``defaults`` a parameter file, or
+    empty for ``$UAVFORM_ARDUPILOT_DEFAULTS/{plane,rover}.parm`` (ArduPilot's
+    Tools/autotest/models).  It is brought up from the ground like an external vehicle."""
+
+    firmware: str = "arduplane"
+    binary: str = ""
+    defaults: str = ""
+    takeoff_alt_m: float = 50.0
+
+    def __post_init__(self) -> None:
+        if self.firmware not in ARDUPILOT_FIRMWARES:
+            raise InvalidValueError("firmware", self.firmware, " | ".join(ARDUPILOT_FIRMWARES))
+        if not (math.isfinite(self.takeoff_alt_m) and self.takeoff_alt_m > 0.0):
+            raise InvalidValueError("takeoff_alt_m", self.takeoff_alt_m, "a number > 0")
+
+
 class AirframeModel(Enum):
     """What flies a lockstep vehicle: the holding-mode model (4.2)-(4.3), or a JSBSim
     aircraft under uavform's own holding-mode autopilot (sim.jsbsim)."""
@@ -100,6 +124,8 @@ class VehicleSpec:
     jsbsim: Any = None
     #: a scripted vehicle's manoeuvres slewed so its followers can fly them (uavform.shaping)
     shaping: ShapingSettings = field(default_factory=ShapingSettings)
+    #: flown by a real ArduPilot SITL binary over MAVLink (``--via mavlink``)
+    ardupilot: ArdupilotSpec | None = None
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
 from uavform.scenario import (
     AirframeModel,
+    ArdupilotSpec,
     ControllerSpec,
     FollowerSpec,
     InitialSpec,
@@ -154,7 +155,7 @@ _SCENARIO_KEYS = {
 }  # fmt: skip
 _VEHICLE_KEYS = {
     "id", "kind", "initial", "limits", "autopilot", "schedule", "mavlink", "model", "jsbsim",
-    "shaping",
+    "shaping", "ardupilot",
 }  # fmt: skip
 #: firmwares that fly each vehicle kind (an external ``mavlink`` vehicle)
 _KIND_FIRMWARES = {
@@ -372,8 +373,26 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: Path | None = None) ->
         elif "jsbsim" in v:
             raise ConfigError(f"{path}.jsbsim", v["jsbsim"], 'only with model = "jsbsim"')
         shaping = build(ShapingSettings, v.get("shaping", {}), f"{path}.shaping")
+        ardupilot = None
+        if "ardupilot" in v:
+            ardupilot = build(ArdupilotSpec, v["ardupilot"], f"{path}.ardupilot")
+            want = "arduplane" if kind is VehicleKind.FIXED_WING else "ardurover"
+            if ardupilot.firmware != want:
+                raise ConfigError(
+                    f"{path}.ardupilot.firmware",
+                    ardupilot.firmware,
+                    f"{want!r} for kind {kind.value!r}",
+                )
+            if link is not None or model is AirframeModel.JSBSIM:
+                raise ConfigError(
+                    f"{path}.ardupilot", v["ardupilot"],
+                    "alone: a vehicle is an ArduPilot SITL, an external `mavlink` autopilot or a "
+                    "JSBSim aircraft, not two",
+                )  # fmt: skip
         vehicles.append(
-            VehicleSpec(vid, kind, initial, limits, autopilot, sched, link, model, jsb, shaping)
+            VehicleSpec(
+                vid, kind, initial, limits, autopilot, sched, link, model, jsb, shaping, ardupilot
+            )
         )
     if "wind" in data and not any(v.model is AirframeModel.JSBSIM for v in vehicles):
         raise ConfigError(

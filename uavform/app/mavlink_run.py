@@ -38,6 +38,14 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from uavform.app.agent import segment_at
+from uavform.app.ardupilot_sitl import (
+    ArdupilotProcess,
+    ardupilot_argv,
+    free_instance,
+    gcs_url,
+    resolve_binary,
+    resolve_defaults,
+)
 from uavform.app.fleet import FleetRun, run_fleet
 from uavform.app.mavlink_clocks import (
     LinkedVehicle,
@@ -200,6 +208,45 @@ def bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
             raise LinkError(f"vehicle {lv.spec.id}: {why or e}") from e
 
 
+def bring_up_external(
+    bring: list[tuple[LinkedVehicle, str, float]],
+    timeout_s: float,
+    processes: list[ArdupilotProcess] = (),  # type: ignore[assignment]
+) -> None:
+    """Bring every external / ArduPilot vehicle to its hold mode at once (a thread each;
+    a real ArduPlane takes tens of seconds to take off): returns when all are up, raises
+    the first failure (naming the vehicle; a dead SITL process says why)."""
+    errors: dict[str, BaseException] = {}
+
+    def up(lv: LinkedVehicle, url: str, takeoff_alt_m: float) -> None:
+        lv.adapter.add_state_listener(lv.on_state)
+        t_up = time.monotonic()
+        try:
+            lv.adapter.bring_up(
+                first_command(lv.spec), takeoff_alt_m=takeoff_alt_m, timeout_s=timeout_s
+            )
+            lv.extra["bring_up_s"] = round(time.monotonic() - t_up, 3)
+        except BaseException as e:
+            errors[lv.spec.id] = e
+
+    threads = [
+        threading.Thread(target=up, args=b, name=f"bring-up {b[0].spec.id}", daemon=True)
+        for b in bring
+    ]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for lv, url, _ in bring:
+        e = errors.get(lv.spec.id)
+        if e is None:
+            continue
+        why = next((d for p in processes if p.vid == lv.spec.id and (d := p.died())), None)
+        if isinstance(e, UavformError) or why:
+            raise LinkError(f"vehicle {lv.spec.id} ({url}): bring-up failed: {why or e}") from e
+        raise e
+
+
 def first_command(v: VehicleSpec) -> HoldCommand:
     lim = v.limits
     seg = segment_at(v.schedule, 0.0)
@@ -263,6 +310,7 @@ def run_mavlink(
     reaped before this returns or raises.  A caller that passes ``rows`` and ``record``
     keeps what was logged up to a fault or an interrupt."""
     from bridges.mavlink import GeoPoint
+    from bridges.mavlink.geodetic import LocalFrame
 
     say = note or (lambda _text: None)
     check_mavlink_scenario(scenario)
@@ -277,7 +325,13 @@ def run_mavlink(
         raise InvalidValueError(
             "--speedup", speedup, f"at most {dt / MIN_REAL_PERIOD_S:g} for a {dt:g} s period"
         )
-    external = [v.id for v in scenario.vehicles if v.mavlink is not None]
+    external = [v.id for v in scenario.vehicles if v.mavlink is not None or v.ardupilot is not None]
+    # ArduPilot SITL binaries: resolved before anything starts (a missing one is bad input)
+    ap_files = {
+        v.id: (resolve_binary(v), resolve_defaults(v))
+        for v in scenario.vehicles
+        if v.ardupilot is not None
+    }
     if options.clock == "stepped" and external:
         raise InvalidValueError(
             "--clock",
@@ -289,6 +343,7 @@ def run_mavlink(
     vehicles: dict[str, LinkedVehicle] = {}
     rows = [] if rows is None else rows
     sitls: list[SitlProcess] = []
+    ardupilots: list[ArdupilotProcess] = []
     finished = False
     try:
         with sigterm_as_interrupt():
@@ -296,7 +351,7 @@ def run_mavlink(
             sysids = iter(range(1, 256))
             taken = {v.mavlink.sysid for v in scenario.vehicles if v.mavlink and v.mavlink.sysid}
             for v in scenario.vehicles:
-                if v.mavlink is not None:
+                if v.mavlink is not None or v.ardupilot is not None:
                     continue
                 sysid = next(s for s in sysids if s not in taken)
                 port = free_udp_port()
@@ -312,7 +367,32 @@ def run_mavlink(
             deadline = time.monotonic() + options.startup_timeout_s
             for p in sitls:
                 p.read_line("uavform sitl: ready", deadline)
-            # 2. external vehicles first: the spawned ones fly from the moment they start
+            # 2. ArduPilot SITL binaries: one per vehicle, its home at its initial pose
+            instances: set[int] = set()
+            frame = LocalFrame(home)
+            bring: list[tuple[LinkedVehicle, str, float]] = []
+            for v in scenario.vehicles:
+                if v.ardupilot is None:
+                    continue
+                sysid = next(s for s in sysids if s not in taken)
+                inst = free_instance(instances)
+                instances.add(inst)
+                binary, defaults = ap_files[v.id]
+                vhome = frame.from_local(v.initial.north_m, v.initial.east_m, 0.0)
+                proc = ArdupilotProcess(
+                    v.id, ardupilot_argv(binary, v, inst, sysid, vhome, speedup, defaults)
+                )
+                ardupilots.append(proc)
+                url = gcs_url(inst)
+                say(f"{v.id}: ArduPilot SITL {binary.name} -I {inst} at {url}")
+                ad = make_adapter(v, url, sysid, home, speedup, options.realistic,
+                                  v.ardupilot.firmware)  # fmt: skip
+                lv = LinkedVehicle(v, ad, None, sysid)
+                lv.extra["ardupilot"] = {"binary": str(binary), "instance": inst, "url": url}
+                vehicles[v.id] = lv
+                bring.append((lv, url, v.ardupilot.takeoff_alt_m))
+            # 3. external vehicles and ArduPilot SITLs brought up together (in parallel):
+            #    the run's t = 0 comes when every one is in its hold mode
             for v in scenario.vehicles:
                 if v.mavlink is None:
                     continue
@@ -324,17 +404,8 @@ def run_mavlink(
                 )  # fmt: skip
                 lv = LinkedVehicle(v, ad)
                 vehicles[v.id] = lv
-                ad.add_state_listener(lv.on_state)
-                t_up = time.monotonic()
-                try:
-                    ad.bring_up(
-                        first_command(v),
-                        takeoff_alt_m=m.takeoff_alt_m,
-                        timeout_s=options.bring_up_timeout_s,
-                    )
-                except UavformError as e:
-                    raise LinkError(f"vehicle {v.id} ({m.url}): bring-up failed: {e}") from e
-                lv.extra["bring_up_s"] = round(time.monotonic() - t_up, 3)
+                bring.append((lv, m.url, m.takeoff_alt_m))
+            bring_up_external(bring, options.bring_up_timeout_s, ardupilots)
             # 3. start the spawned vehicles together, then connect
             for p in sitls:
                 p.say("start")
@@ -368,6 +439,8 @@ def run_mavlink(
                 lv.adapter.close()
         for p in sitls:
             p.stop()
+        for ap in ardupilots:
+            ap.stop()
     initial = {}
     for vid, st in fleet.initial_states.items():
         i = vehicles[vid].spec.initial
