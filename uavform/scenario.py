@@ -190,13 +190,9 @@ class Scenario:
             raise ConfigError("control_period_s", self.dt_s, "a finite number > 0")
         if not (math.isfinite(self.duration_s) and self.duration_s >= self.dt_s):
             raise ConfigError("duration_s", self.duration_s, f">= control_period_s ({self.dt_s})")
-        if not (
-            math.isfinite(self.metrics_from_s) and 0.0 <= self.metrics_from_s < self.duration_s
-        ):
+        if not (math.isfinite(self.metrics_from_s) and self.metrics_from_s >= 0.0):
             raise ConfigError(
-                "scenario.metrics_from_s",
-                self.metrics_from_s,
-                f"in [0, duration_s ({self.duration_s}))",
+                "scenario.metrics_from_s", self.metrics_from_s, ">= 0 (past the end: no metrics)"
             )
         for i, f in enumerate(self.followers):
             d = f.controller.hold.dead_time_s

@@ -49,11 +49,11 @@ def test_acceptance_on_the_first_order_model(tmp_path, name):
 @pytest.mark.mavlink
 @pytest.mark.slow
 @pytest.mark.parametrize("name", CONFIGS)
-def test_acceptance_on_the_realistic_sitl_plant(tmp_path, name):
+def test_acceptance_on_the_realistic_sitl_plant(tmp_path, capsys, name):
     """Both planes `uavform sitl` processes (the ArduPlane-like plant), stepped clock."""
     out = tmp_path / "run"
     rc = main(["simulate", str(config.resolve(name)), "--via", "mavlink", "--clock", "stepped",
                "--speedup", "20", "--out", str(out), "--quiet", "--no-plots"])  # fmt: skip
-    assert rc == 0
+    assert rc == 0, capsys.readouterr().err[-2000:]
     assert sitl_children(os.getpid()) == []
     _check(out)

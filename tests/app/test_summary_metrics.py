@@ -33,7 +33,10 @@ def test_rms_and_max_errors_from_the_acquisition_time(t0):
     assert wing["max_abs_bearing_error_rad"] == pytest.approx(max(abs(e) for e in eb))
 
 
-def test_acquisition_time_must_lie_inside_the_run():
+def test_acquisition_time_past_the_end_leaves_no_metrics_and_negative_is_refused():
+    res = run(config.load(CFG, ["scenario.duration_s=5.0", "scenario.metrics_from_s=10.0"]))
+    wing = res.followers["wing"].as_dict()
+    assert math.isnan(wing["rms_range_error_m"]) and math.isnan(wing["max_abs_range_error_m"])
     with pytest.raises(config.ConfigError) as err:
-        config.load(CFG, ["scenario.metrics_from_s=500.0"])
+        config.load(CFG, ["scenario.metrics_from_s=-1.0"])
     assert err.value.field == "scenario.metrics_from_s"
