@@ -207,7 +207,7 @@ def _identify_mavlink(
         speedup=parse_speedup(args.speedup),
         realistic=not args.ideal,
         home=parse_home(args.home),
-        clock=args.clock or ("realtime" if external is not None else "stepped"),
+        clock=args.clock or ("realtime" if external is not None or spec.ardupilot else "stepped"),
         safe_mode=args.safe_mode or "loiter",
     )
     by_current = external is not None and (args.trim or "current") == "current"

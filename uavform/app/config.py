@@ -246,7 +246,9 @@ def _jsbsim_settings(
 LEAD_SPEED_STEP_MPS = 1.0
 
 
-def _hold_settings(raw: Any, path: str, base_dir: Path | None) -> HoldMappingSettings:
+def _hold_settings(
+    raw: Any, path: str, base_dir: Path | None, period_s: float
+) -> HoldMappingSettings:
     """A controller's hold mapping; ``profile = "FILE"`` (a `uavform identify` profile,
     relative to the scenario's directory) supplies the lead time constants, the dead time
     to compensate and the speed-rate limits — keys given beside it override the profile."""
@@ -274,7 +276,10 @@ def _hold_settings(raw: Any, path: str, base_dir: Path | None) -> HoldMappingSet
     base: dict[str, Any] = {
         "tau_speed_s": tau_v,
         "tau_turn_s": tr.tau_s,
-        "dead_time_s": max(sp.dead_time_s, tr.dead_time_s),
+        # a dead time under half a control period is not compensated (nothing to predict)
+        "dead_time_s": dead
+        if (dead := max(sp.dead_time_s, tr.dead_time_s)) >= 0.5 * period_s
+        else 0.0,
     }
     if sp.rate_up_mps2 is not None:
         base["max_accel_mps2"] = sp.rate_up_mps2
@@ -445,7 +450,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: Path | None = None) ->
         _, settings_cls = registry.lookup(ctype, f"{cpath}.type")
         settings = build(settings_cls, c.get("settings", {}), f"{cpath}.settings")
         period = _convert(float, c.get("period_s", dt), f"{cpath}.period_s")
-        hold = _hold_settings(c.get("hold", {}), f"{cpath}.hold", base_dir)
+        hold = _hold_settings(c.get("hold", {}), f"{cpath}.hold", base_dir, period)
         governor = build(GovernorSettings, c.get("governor", {}), f"{cpath}.governor")
         fallback = None
         if "fallback" in f:

@@ -32,6 +32,15 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from uavform.app.ardupilot_sitl import (
+    ArdupilotProcess,
+    ardupilot_argv,
+    free_instance,
+    gcs_url,
+    resolve_binary,
+    resolve_defaults,
+)
+from uavform.app.bring_up import bring_up_external
 from uavform.app.mavlink_clocks import LinkedVehicle, SteppedSitlClock
 from uavform.app.mavlink_run import (
     HEARTBEAT_TIMEOUT_VEHICLE_S,
@@ -249,6 +258,7 @@ class MavlinkSession:
         self.external = external
         self.say = say or (lambda _text: None)
         self.process: SitlProcess | None = None
+        self.ardupilot: ArdupilotProcess | None = None
         self.lv: LinkedVehicle | None = None
         self.vehicle: MavlinkVehicle | None = None
         self.clock: SteppedIdentifyClock | VehicleTimeClock | None = None
@@ -271,6 +281,8 @@ class MavlinkSession:
         """What was identified, for the profile's ``source``."""
         if self.external is not None:
             return f"mavlink:{self.external.firmware} {self.external.url}"
+        if self.spec.ardupilot is not None:
+            return f"ardupilot-sitl:{self.spec.ardupilot.firmware}"
         if self.spec.model is AirframeModel.JSBSIM:
             return f"sitl:jsbsim:{self.spec.jsbsim.aircraft}"
         return f"sitl:holding-{'realistic' if self.options.realistic else 'ideal'}"
@@ -299,6 +311,9 @@ class MavlinkSession:
         from bridges.mavlink import GeoPoint
 
         o, v = self.options, self.spec
+        if v.ardupilot is not None:
+            self._spawn_ardupilot()
+            return
         port = free_udp_port()
         self.process = proc = SitlProcess(
             v.id, sitl_argv(v, port, SITL_SYSID, o.home, o.speedup, not o.realistic)
@@ -315,6 +330,29 @@ class MavlinkSession:
         proc.read_line("uavform sitl:", deadline)
         bring_up_spawned([lv], deadline)  # airborne in GUIDED on the trim command
         self.vehicle = MavlinkVehicle(lv, stepped=o.clock == "stepped")
+
+    def _spawn_ardupilot(self) -> None:
+        """A real ArduPilot SITL binary (the vehicle's ``ardupilot`` table), spawned and
+        brought up from the ground to GUIDED on the trim command (real-time clock)."""
+        from bridges.mavlink import GeoPoint
+        from bridges.mavlink.geodetic import LocalFrame
+
+        o, v = self.options, self.spec
+        assert v.ardupilot is not None
+        binary, defaults = resolve_binary(v), resolve_defaults(v)
+        inst = free_instance(set())
+        home = GeoPoint(*o.home)
+        vhome = LocalFrame(home).from_local(v.initial.north_m, v.initial.east_m, 0.0)
+        self.ardupilot = ArdupilotProcess(
+            v.id, ardupilot_argv(binary, v, inst, SITL_SYSID, vhome, o.speedup, defaults)
+        )
+        url = gcs_url(inst)
+        self.say(f"{v.id}: ArduPilot SITL {binary.name} -I {inst} at {url}")
+        adapter = make_adapter(v, url, SITL_SYSID, home, o.speedup, True, v.ardupilot.firmware)
+        self.lv = lv = LinkedVehicle(v, adapter, None, SITL_SYSID)
+        bring_up_external([(lv, url, v.ardupilot.takeoff_alt_m)], o.bring_up_timeout_s,
+                          [self.ardupilot])  # fmt: skip
+        self.vehicle = MavlinkVehicle(lv, stepped=False)
 
     def _connect(self) -> None:
         from bridges.mavlink import GeoPoint
@@ -370,6 +408,8 @@ class MavlinkSession:
         if lv is None:
             if self.process is not None:
                 self.process.stop()
+            if self.ardupilot is not None:
+                self.ardupilot.stop()
             return
         mode = self.options.safe_mode
         left = v is not None and v.left_hold
@@ -384,6 +424,8 @@ class MavlinkSession:
             lv.adapter.close()
         if self.process is not None:
             self.process.stop()
+        if self.ardupilot is not None:
+            self.ardupilot.stop()
 
 
 __all__ = [
