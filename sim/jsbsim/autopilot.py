@@ -24,11 +24,11 @@ reference) is its only state, cleared by :meth:`reset`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from uavform.errors import InvalidValueError
-from uavform.types import HoldCommand, require_finite
+from uavform.types import HoldCommand, VehicleLimits, require_finite
 
 GRAVITY_MPS2 = 9.80665
 
@@ -104,6 +104,17 @@ class AirframeLimits:
             raise InvalidValueError("min_pitch_rad", self.min_pitch_rad, "< 0")
         if not 0.0 <= self.min_throttle < self.max_throttle <= 1.0:
             raise InvalidValueError("max_throttle", self.max_throttle, "in (min_throttle, 1]")
+
+    def within(self, hold: VehicleLimits) -> AirframeLimits:
+        """These limits narrowed to a vehicle's hold limits (speed range, climb, sink): the
+        hold limits never exceed what the airframe's autopilot will fly."""
+        return replace(
+            self,
+            min_airspeed_mps=max(self.min_airspeed_mps, hold.min_speed_mps),
+            max_airspeed_mps=min(self.max_airspeed_mps, hold.max_speed_mps),
+            max_climb_rate_mps=min(self.max_climb_rate_mps, hold.max_climb_rate_mps),
+            max_sink_rate_mps=min(self.max_sink_rate_mps, hold.max_sink_rate_mps),
+        )
 
     def max_turn_rate_rad_s(self, airspeed_mps: float) -> float:
         """The bank-limited turn rate g·tan φ_max / V."""

@@ -15,7 +15,7 @@ ArduPlane does) and the controllers see the wind as a disturbance.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from sim.jsbsim.aircraft import AircraftDefaults, defaults_for
 from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw, Surfaces
@@ -96,13 +96,7 @@ class JsbsimVehicle:
             )
         # the hold limits never exceed what the airframe's autopilot will fly
         self.limits = limits
-        self.airframe_limits = replace(
-            air,
-            min_airspeed_mps=max(air.min_airspeed_mps, limits.min_speed_mps),
-            max_airspeed_mps=min(air.max_airspeed_mps, limits.max_speed_mps),
-            max_climb_rate_mps=min(air.max_climb_rate_mps, limits.max_climb_rate_mps),
-            max_sink_rate_mps=min(air.max_sink_rate_mps, limits.max_sink_rate_mps),
-        )
+        self.airframe_limits = air.within(limits)
         self.settings = settings
         self.dt_s = dt_s
         self.steps = fdm_steps(dt_s, settings.min_fdm_rate_hz)

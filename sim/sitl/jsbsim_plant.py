@@ -36,7 +36,6 @@ import math
 import os
 import sys
 from collections.abc import Iterator
-from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from sim.jsbsim.aircraft import defaults_for
@@ -90,13 +89,7 @@ class JsbsimAirframe:
         self.gains = gains or d.gains
         self.limits = limits
         # the hold limits never exceed what the aircraft's autopilot flies (as in lockstep)
-        self.airframe_limits = replace(
-            air,
-            min_airspeed_mps=max(air.min_airspeed_mps, limits.min_speed_mps),
-            max_airspeed_mps=min(air.max_airspeed_mps, limits.max_speed_mps),
-            max_climb_rate_mps=min(air.max_climb_rate_mps, limits.max_climb_rate_mps),
-            max_sink_rate_mps=min(air.max_sink_rate_mps, limits.max_sink_rate_mps),
-        )
+        self.airframe_limits = air.within(limits)
         self.dt_s = dt_s
         self.steps = fdm_steps(dt_s, min_fdm_rate_hz)
         self.fdm_dt_s = dt_s / self.steps
