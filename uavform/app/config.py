@@ -10,20 +10,19 @@ address the same paths; vehicles and formation entries are addressed by vehicle 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import importlib.resources
 import math
 import tomllib
-import types
-import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from uavform.app.config_build import _convert, _join, build
+from uavform.app.config_vehicles import LEAD_SPEED_STEP_MPS as LEAD_SPEED_STEP_MPS  # re-export
+from uavform.app.config_vehicles import _hold_settings, _jsbsim_settings
 from uavform.controllers import registry
 from uavform.errors import ConfigError, InvalidValueError
 from uavform.governor import GovernorSettings
-from uavform.hold import HoldMappingSettings
 from uavform.models import HoldingParams
 from uavform.scenario import (
     AirframeModel,
@@ -43,109 +42,6 @@ from uavform.types import FormationSetpoint, LeaderFrameOffset, VehicleKind, Veh
 #: the bundled scenarios: package data of ``uavform`` (in a checkout, uavform/configs is a
 #: symlink to the top-level configs/; a wheel holds the files themselves)
 CONFIG_ROOT = Path(str(importlib.resources.files("uavform") / "configs"))
-
-# ------------------------------------------------------------------------------------------
-# generic dataclass construction
-
-
-def _type_name(tp: Any) -> str:
-    if tp is float:
-        return "a number"
-    if tp is int:
-        return "an integer"
-    if tp is str:
-        return "a string"
-    if tp is bool:
-        return "true or false"
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        return "one of " + ", ".join(repr(m.value) for m in tp)
-    if dataclasses.is_dataclass(tp):
-        return "a table"
-    return str(tp)
-
-
-def _convert(tp: Any, value: Any, path: str) -> Any:
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None and len(args) < len(typing.get_args(tp)):
-            return None
-        errors = []
-        for a in args:
-            try:
-                return _convert(a, value, path)
-            except ConfigError as e:
-                errors.append(e)
-        raise errors[0]
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise ConfigError(path, value, "an array")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(path, value, f"an array of {len(args)} values")
-        return tuple(
-            _convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value, strict=True))
-        )
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(path, value, "a number")
-        if not math.isfinite(value):
-            raise ConfigError(path, value, "a finite number")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(path, value, "an integer")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(path, value, "a string")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(path, value, "true or false")
-        return value
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        try:
-            return tp(value)
-        except ValueError:
-            raise ConfigError(path, value, _type_name(tp)) from None
-    if dataclasses.is_dataclass(tp):
-        return build(tp, value, path)
-    raise ConfigError(path, value, f"a value of type {tp}")
-
-
-def build(cls: type, data: Any, path: str, exclude: Iterable[str] = ()) -> Any:
-    """Construct dataclass ``cls`` from a TOML table, validating every key."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(path or "(top level)", data, "a table")
-    hints = typing.get_type_hints(cls)
-    fields = [f for f in dataclasses.fields(cls) if f.init and f.name not in exclude]
-    allowed = {f.name for f in fields}
-    for key in data:
-        if key not in allowed:
-            raise ConfigError(
-                _join(path, key), "(unknown key)", "one of " + ", ".join(sorted(allowed))
-            )
-    kwargs = {}
-    for f in fields:
-        fpath = _join(path, f.name)
-        if f.name in data:
-            kwargs[f.name] = _convert(hints[f.name], data[f.name], fpath)
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ConfigError(fpath, "(missing)", f"a required key: {_type_name(hints[f.name])}")
-    try:
-        return cls(**kwargs)
-    except ConfigError:
-        raise
-    except InvalidValueError as e:
-        raise ConfigError(_join(path, e.field), e.value, e.allowed) from None
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
-
 
 # ------------------------------------------------------------------------------------------
 # scenario schema
@@ -198,94 +94,6 @@ def _setpoint(data: Any, path: str) -> FormationSetpoint | LeaderFrameOffset:
 
 def _vehicle_path(i: int, v: Mapping[str, Any]) -> str:
     return f"vehicles.{v['id']}" if isinstance(v.get("id"), str) else f"vehicles.{i}"
-
-
-def _jsbsim_settings(
-    v: Mapping[str, Any],
-    kind: VehicleKind,
-    initial: InitialSpec,
-    sched: tuple[ScheduleSegment, ...],
-    wind: Any,
-    index: int,
-    path: str,
-) -> Any:
-    """The validated JSBSim settings of a ``model = "jsbsim"`` vehicle (checked here, before
-    any simulation time is spent: aircraft, gains, limits, wind, the initial flight)."""
-    from sim.jsbsim import JsbsimSettings, Wind
-
-    if kind is not VehicleKind.FIXED_WING:
-        raise ConfigError(f"{path}.model", "jsbsim", 'kind = "fixed_wing" (a JSBSim aircraft)')
-    settings = build(JsbsimSettings, v.get("jsbsim", {}), f"{path}.jsbsim", exclude=("wind",))
-    if wind is not None:
-        w = build(Wind, wind, "wind")
-        # each aircraft meets its own turbulence: the seed is offset by the vehicle's index
-        w = dataclasses.replace(w, seed=(w.seed + index) % 2**31)
-        settings = dataclasses.replace(settings, wind=w)
-    defaults, _, air = settings.resolved()
-    if initial.speed_mps < air.min_airspeed_mps:
-        raise ConfigError(
-            f"{path}.initial.speed_mps",
-            initial.speed_mps,
-            f">= the {settings.aircraft}'s lowest hold speed {air.min_airspeed_mps:g} m/s "
-            f"(stall {defaults.stall_speed_mps:g} m/s; {path}.jsbsim.limits.min_airspeed_mps)",
-        )
-    if initial.alt_m < 30.0:
-        raise ConfigError(f"{path}.initial.alt_m", initial.alt_m, ">= 30 m above home (air start)")
-    for j, seg in enumerate(sched):
-        if seg.set_heading_rad is not None:
-            raise ConfigError(
-                f"{path}.schedule.{j}.set_heading_rad",
-                seg.set_heading_rad,
-                "absent: a JSBSim aircraft cannot be re-oriented instantly",
-            )
-    return settings
-
-
-#: the speed correction whose duration on a rate-limited speed channel sets the mapping's
-#: equivalent speed lag when a profile drives it (docs/jsbsim.md)
-LEAD_SPEED_STEP_MPS = 1.0
-
-
-def _hold_settings(
-    raw: Any, path: str, base_dir: Path | None, period_s: float
-) -> HoldMappingSettings:
-    """A controller's hold mapping; ``profile = "FILE"`` (a `uavform identify` profile,
-    relative to the scenario's directory) supplies the lead time constants, the dead time
-    to compensate and the speed-rate limits — keys given beside it override the profile."""
-    if not isinstance(raw, Mapping) or "profile" not in raw:
-        return build(HoldMappingSettings, raw, path)
-    from uavform.profile import from_toml
-
-    rest = {k: v for k, v in raw.items() if k != "profile"}
-    ppath = f"{path}.profile"
-    name = _convert(str, raw["profile"], ppath)
-    file = Path(name) if base_dir is None else base_dir / name
-    try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(ppath, name, f"a readable profile file ({e.strerror}: {file})") from None
-    try:
-        prof = from_toml(text)
-    except InvalidValueError as e:
-        raise ConfigError(f"{ppath}:{e.field}", e.value, e.allowed) from None
-    sp, tr = prof.speed, prof.turn_rate
-    # a rate-limited speed channel answers a small correction ΔV in about ΔV / a on top of
-    # its lag: the lead uses that equivalent lag for a correction of LEAD_SPEED_STEP_MPS
-    rates = [r for r in (sp.rate_up_mps2, sp.rate_down_mps2) if r is not None]
-    tau_v = sp.tau_s + (LEAD_SPEED_STEP_MPS / min(rates) if rates else 0.0)
-    base: dict[str, Any] = {
-        "tau_speed_s": tau_v,
-        "tau_turn_s": tr.tau_s,
-        # a dead time under half a control period is not compensated (nothing to predict)
-        "dead_time_s": dead
-        if (dead := max(sp.dead_time_s, tr.dead_time_s)) >= 0.5 * period_s
-        else 0.0,
-    }
-    if sp.rate_up_mps2 is not None:
-        base["max_accel_mps2"] = sp.rate_up_mps2
-    if sp.rate_down_mps2 is not None:
-        base["max_decel_mps2"] = sp.rate_down_mps2
-    return build(HoldMappingSettings, {**base, **rest}, path)
 
 
 def scenario_from_dict(data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:

@@ -40,13 +40,12 @@ from uavform.app.ardupilot_sitl import (
     resolve_binary,
     resolve_defaults,
 )
-from uavform.app.bring_up import bring_up_external
+from uavform.app.bring_up import bring_up_external, bring_up_spawned
 from uavform.app.mavlink_clocks import LinkedVehicle, SteppedSitlClock
 from uavform.app.mavlink_run import (
     HEARTBEAT_TIMEOUT_VEHICLE_S,
     MIN_REAL_PERIOD_S,
     MavlinkRunOptions,
-    bring_up_spawned,
     heartbeat_timeout_s,
     leave_in_safe_mode,
     make_adapter,
@@ -69,7 +68,7 @@ _INSTANT_EPS_S = 1e-6
 
 def identify_spec(spec: VehicleSpec) -> VehicleSpec:
     """``spec`` as the step test flies it: no schedule, initially straight (the bring-up
-    command is then the trim command, :func:`~uavform.app.mavlink_run.first_command`)."""
+    command is then the trim command, :func:`~uavform.app.bring_up.first_command`)."""
     initial = dataclasses.replace(spec.initial, turn_rate_rad_s=0.0)
     return dataclasses.replace(spec, schedule=(), initial=initial)
 

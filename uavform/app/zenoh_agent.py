@@ -38,6 +38,7 @@ from typing import Any
 from bridges.zenoh import FleetBus, LogMsg, open_session
 from bridges.zenoh.payload import SCHEMA_VERSION
 from uavform.app.agent import PlanBoard
+from uavform.app.bring_up import bring_up_spawned, first_command
 from uavform.app.fleet import FleetRun, run_fleet
 from uavform.app.mavlink_clocks import (
     LinkedVehicle,
@@ -48,10 +49,8 @@ from uavform.app.mavlink_run import (
     MIN_REAL_PERIOD_S,
     SAFE_MODES,
     MavlinkRunResult,
-    bring_up_spawned,
     check_mavlink_scenario,
     effective_scenario,
-    first_command,
     leave_in_safe_mode,
     make_adapter,
 )
