@@ -4,15 +4,17 @@ Each ``--vary`` names a config field by its ``--set`` path and a distribution:
 ``uniform(a,b)``, ``normal(mu,sigma)``, ``choice(x,y,...)``, ``grid(a,b,n)`` (n values from a
 to b, run i taking value i mod n).  Run i draws its values from its own generator
 (``numpy.random.SeedSequence(seed).spawn``), so a campaign is reproducible from its seed and
-independent of how many workers run it.  The runs are lockstep scenario runs
-(:func:`uavform.app.runner.run`, the scalar reference path) in a process pool.
+independent of how many workers run it and in which chunk.  The runs are lockstep scenario
+runs (:func:`uavform.app.runner.run`, the scalar reference path) in chunks
+(:func:`run_chunk`, the unit of work) on a process pool or a Dask cluster
+(:mod:`uavform.app.campaign_exec`).
 
 Per run and follower it records the final, maximum and RMS (second half of the run) range
 and bearing errors, the settle time, the saturated fraction and the minimum range; a run
-*fails* when a follower has not settled.  Outputs: ``runs.csv``, ``summary.json``
-(percentiles, failure rate), and plots (error envelopes over time with percentile bands,
-histograms, the failure map over the two parameters most correlated with the RMS range
-error).  A campaign cut short keeps the finished runs.
+*fails* when a follower has not settled.  Outputs: ``runs.csv`` and ``runs.parquet`` (the
+same table, typed), ``summary.json`` (percentiles, failure rate), and plots (error envelopes
+over time with percentile bands, histograms, the failure map over the two parameters most
+correlated with the RMS range error).  A campaign cut short keeps the finished runs.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -155,12 +156,12 @@ def run_metrics(config_path: str, base: Sequence[str], values: Mapping[str, Any]
     return out
 
 
-def _worker_init() -> None:
-    """Workers leave Ctrl-C to the parent (it cancels what is pending and keeps what is
-    done); SIGTERM ends them quietly with the pool."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def run_chunk(
+    config_path: str, base: Sequence[str], items: Sequence[tuple[int, dict[str, Any]]]
+) -> list[tuple[int, dict[str, Any], dict[str, Any]]]:
+    """A chunk of runs (what an executor is given): (run, values, metrics) for each
+    (run, values) of ``items``."""
+    return [(i, values, run_metrics(config_path, base, values)) for i, values in items]
 
 
 def check_campaign(config_path: str, base: Sequence[str], varies: Sequence[Vary]) -> None:
@@ -181,26 +182,25 @@ def run_campaign(
     workers: int,
     done: list[tuple[int, dict[str, Any], dict[str, Any]]],
     progress: Callable[[int, int], None] | None = None,
+    *,
+    chunk: int | None = None,
+    executor: str = "process",
+    scheduler: str | None = None,
 ) -> list[tuple[int, dict[str, Any], dict[str, Any]]]:
-    """Run the campaign; ``done`` receives (run, values, metrics) as runs finish (a caller
-    keeps them if the campaign is cut short).  Sorted by run on return."""
-    all_values = draw_runs(varies, runs, seed)
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init) as pool:
-        pending: dict[Future[Any], int] = {}
-        try:
-            for i, values in enumerate(all_values):
-                pending[pool.submit(run_metrics, config_path, base, values)] = i
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    i = pending.pop(fut)
-                    done.append((i, all_values[i], fut.result()))
-                    if progress is not None:
-                        progress(len(done), runs)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    """Run the campaign in chunks of ``chunk`` runs (None: several per worker) on
+    ``executor`` (``process``, or ``dask``: a LocalCluster of ``workers``, or the cluster at
+    ``scheduler``); ``done`` receives (run, values, metrics) as chunks finish (a caller keeps
+    them if the campaign is cut short), ``progress`` (runs done, runs).  Sorted by run on
+    return."""
+    from uavform.app.campaign_exec import execute
+
+    def on_done(results: list[tuple[int, dict[str, Any], dict[str, Any]]]) -> None:
+        done.extend(results)
+        if progress is not None:
+            progress(len(done), runs)
+
+    items = list(enumerate(draw_runs(varies, runs, seed)))
+    execute(executor, config_path, base, items, chunk, workers, scheduler, on_done)
     done.sort(key=lambda x: x[0])
     return done
 
@@ -219,22 +219,55 @@ def write_outputs(
     meta: dict[str, Any],
     plots: bool,
 ) -> dict[str, Any]:
-    """runs.csv, summary.json and the plots into ``out`` (a staged directory)."""
+    """runs.csv, runs.parquet, summary.json and the plots into ``out`` (a staged
+    directory)."""
     import csv
     import json
 
     paths = [v.path for v in varies]
+    rows = [
+        [i, vid, *(values[p] for p in paths), *(m[k] for k in METRICS)]
+        for i, values, metrics in done
+        for vid, m in metrics.items()
+    ]
     with open(out / "runs.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["run", "follower", *paths, *METRICS])
-        for i, values, metrics in done:
-            for vid, m in metrics.items():
-                w.writerow([i, vid, *(values[p] for p in paths), *(m[k] for k in METRICS)])
+        w.writerows(rows)
+    write_parquet(out / "runs.parquet", rows, varies, meta)
     summary = summarize(done, meta)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     if plots and done:
         plot_campaign(out, done, varies)
     return summary
+
+
+def write_parquet(
+    path: Path, rows: Sequence[Sequence[Any]], varies: Sequence[Vary], meta: Mapping[str, Any]
+) -> None:
+    """The rows of runs.csv, typed: run int64, follower string, a varied value float64 (a
+    ``choice`` with a non-number: string), the metrics float64 (settle time null when not
+    settled), ``failed`` bool; the campaign's meta data as JSON in the file's metadata."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    def vary_type(v: Vary) -> Any:
+        numeric = v.kind != "choice" or all(isinstance(a, float) for a in v.args)
+        return pa.float64() if numeric else pa.string()
+
+    types = [pa.int64(), pa.string(), *(vary_type(v) for v in varies)]
+    types += [pa.bool_() if k == "failed" else pa.float64() for k in METRICS]
+    names = ["run", "follower", *(v.path for v in varies), *METRICS]
+    columns = [list(c) for c in zip(*rows, strict=True)] if rows else [[] for _ in names]
+    arrays = [
+        pa.array([x if x is None or t != pa.string() else str(x) for x in c], type=t)
+        for c, t in zip(columns, types, strict=True)
+    ]
+    table = pa.Table.from_arrays(arrays, names=names)
+    table = table.replace_schema_metadata({"uavform.campaign": json.dumps(meta)})
+    pq.write_table(table, path)
 
 
 def summarize(
@@ -338,7 +371,9 @@ __all__ = [
     "draw_runs",
     "parse_vary",
     "run_campaign",
+    "run_chunk",
     "run_metrics",
     "summarize",
     "write_outputs",
+    "write_parquet",
 ]

@@ -1,5 +1,6 @@
-"""``uavform campaign CONFIG --runs N --vary KEY=DIST ... [--seed S] [--workers W]``
-(:mod:`uavform.app.campaign`)."""
+"""``uavform campaign CONFIG --runs N --vary KEY=DIST ... [--seed S] [--workers W]
+[--chunk C] [--executor process|dask] [--scheduler ADDRESS]`` (:mod:`uavform.app.campaign`,
+:mod:`uavform.app.campaign_exec`)."""
 
 from __future__ import annotations
 
@@ -54,6 +55,7 @@ class _Eta:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from uavform.app import config
     from uavform.app.campaign import check_campaign, parse_vary, run_campaign, write_outputs
+    from uavform.app.campaign_exec import EXECUTORS
 
     path = config.resolve(args.config)
     base = tuple(args.set or ())
@@ -61,6 +63,16 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     runs = _int("--runs", args.runs, 1, MAX_RUNS)
     seed = _int("--seed", args.seed, 0, 2**63 - 1)
     workers = _int("--workers", args.workers or str(os.cpu_count() or 1), 1, 256)
+    chunk = None if args.chunk is None else _int("--chunk", args.chunk, 1, MAX_RUNS)
+    if args.executor not in EXECUTORS:
+        raise InvalidValueError("--executor", args.executor, " or ".join(EXECUTORS))
+    if args.scheduler is not None:
+        if args.executor != "dask":
+            raise InvalidValueError("--scheduler", args.scheduler, "only with --executor dask")
+        if args.workers is not None:
+            raise InvalidValueError(
+                "--workers", args.workers, "not with --scheduler (the cluster's workers run it)"
+            )
     if not args.vary:
         raise InvalidValueError("--vary", None, "at least one KEY=DIST")
     varies = [parse_vary(v) for v in args.vary]
@@ -75,13 +87,18 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         "seed": seed,
         "vary": [{"path": v.path, "distribution": v.kind, "args": list(v.args)} for v in varies],
         "set": list(base),
+        "executor": args.executor,
+        **({"scheduler": args.scheduler} if args.scheduler is not None else {}),
     }
     done: list = []
     eta = _Eta(not args.quiet)
     with out:
         assert out.tmp is not None
         try:
-            run_campaign(str(path), base, varies, runs, seed, workers, done, eta)
+            run_campaign(
+                str(path), base, varies, runs, seed, workers, done, eta,
+                chunk=chunk, executor=args.executor, scheduler=args.scheduler,
+            )  # fmt: skip
         except (KeyboardInterrupt, UavformError) as e:
             if isinstance(e, InvalidValueError) or not done:
                 raise
@@ -112,7 +129,23 @@ def add_campaign_command(sub: Any) -> None:
         "grid(a,b,n); e.g. vehicles.wing.autopilot.tau_turn_s=uniform(0.25,1.0)",
     )  # fmt: skip
     c.add_argument("--seed", default="0", help="campaign seed (reproducible)")
-    c.add_argument("--workers", default=None, help="worker processes (default: CPU count)")
+    c.add_argument(
+        "--workers", default=None,
+        help="worker processes of the pool or the LocalCluster (default: CPU count)",
+    )  # fmt: skip
+    c.add_argument(
+        "--chunk", default=None, metavar="N",
+        help="runs per unit of work (default: about 4 chunks per worker, at most 8 runs)",
+    )  # fmt: skip
+    c.add_argument(
+        "--executor", default="process", metavar="{process,dask}",
+        help="process: a local process pool (default); dask: a Dask distributed cluster "
+        "(a LocalCluster of --workers processes, or --scheduler)",
+    )  # fmt: skip
+    c.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="with --executor dask: an existing cluster's scheduler, e.g. tcp://HOST:8786",
+    )  # fmt: skip
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="base overrides")
     c.add_argument("--out", help="output directory (default runs/<scenario>-campaign)")
     c.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
