@@ -4,17 +4,31 @@ Conventions (docs/architecture.md): local NED about a configured home, x north, 
 heading ψ in radians from north, clockwise, wrapped to (-π, π]; ``alt_m`` positive up;
 SI units, unit and frame in every name.  All types are frozen dataclasses validated on
 construction: a bad value raises :class:`~uavform.errors.InvalidValueError` naming the field.
+The per-step types also have a ``_trusted`` constructor without the checks, for the hot
+paths inside the package that have just computed the values finite (issue 11: validation at
+the edges — configuration, messages, users — not on every step).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from enum import Enum
+from typing import Any
 
 from uavform.errors import InvalidValueError
 
 TWO_PI = 2.0 * math.pi
+
+_new = object.__new__
+
+
+def slot_setters(cls: type) -> tuple[Callable[[Any, Any], None], ...]:
+    """The stores of a slots dataclass's fields, in field order, for ``_trusted``
+    constructors: a frozen class refuses ``setattr`` and its own ``__init__`` goes around
+    that with ``object.__setattr__``; the slot's own ``__set__`` is the same store, direct."""
+    return tuple(getattr(cls, f.name).__set__ for f in fields(cls))
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -109,6 +123,20 @@ class Pose:
         if not all_finite(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad):
             require_finite(self)
 
+    @classmethod
+    def _trusted(
+        cls, t_s: float, north_m: float, east_m: float, alt_m: float, heading_rad: float
+    ) -> Pose:
+        """A Pose of values known finite, without the checks (hot paths)."""
+        s0, s1, s2, s3, s4 = _POSE_SET
+        p = _new(cls)
+        s0(p, t_s)
+        s1(p, north_m)
+        s2(p, east_m)
+        s3(p, alt_m)
+        s4(p, heading_rad)
+        return p
+
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
@@ -147,8 +175,37 @@ class VehicleState:
         ):
             require_finite(self)
 
+    @classmethod
+    def _trusted(
+        cls,
+        t_s: float,
+        north_m: float,
+        east_m: float,
+        alt_m: float,
+        heading_rad: float,
+        speed_mps: float,
+        turn_rate_rad_s: float,
+        climb_rate_mps: float,
+        speed_rate_mps2: float,
+        turn_accel_rad_s2: float,
+    ) -> VehicleState:
+        """A state of values known finite, without the checks (hot paths; every field)."""
+        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = _STATE_SET
+        s = _new(cls)
+        s0(s, t_s)
+        s1(s, north_m)
+        s2(s, east_m)
+        s3(s, alt_m)
+        s4(s, heading_rad)
+        s5(s, speed_mps)
+        s6(s, turn_rate_rad_s)
+        s7(s, climb_rate_mps)
+        s8(s, speed_rate_mps2)
+        s9(s, turn_accel_rad_s2)
+        return s
+
     def pose(self) -> Pose:
-        return Pose(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad)
+        return Pose._trusted(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad)
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +219,21 @@ class HoldCommand:
     def __post_init__(self) -> None:
         if not all_finite(self.speed_mps, self.turn_rate_rad_s, self.alt_m):
             require_finite(self)
+
+    @classmethod
+    def _trusted(cls, speed_mps: float, turn_rate_rad_s: float, alt_m: float) -> HoldCommand:
+        """A command of values known finite, without the checks (hot paths)."""
+        s0, s1, s2 = _COMMAND_SET
+        c = _new(cls)
+        s0(c, speed_mps)
+        s1(c, turn_rate_rad_s)
+        s2(c, alt_m)
+        return c
+
+
+_POSE_SET = slot_setters(Pose)
+_STATE_SET = slot_setters(VehicleState)
+_COMMAND_SET = slot_setters(HoldCommand)
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,16 +251,14 @@ class Saturation:
     @staticmethod
     def of(speed: bool = False, turn_rate: bool = False, alt_rate: bool = False) -> Saturation:
         """A shared instance (Saturation values are immutable; avoids an allocation per step)."""
-        return _SATURATIONS[(bool(speed), bool(turn_rate), bool(alt_rate))]
+        return _SATURATIONS[(4 if speed else 0) + (2 if turn_rate else 0) + (1 if alt_rate else 0)]
 
 
-_SATURATIONS = {
-    (a, b, c): Saturation(a, b, c)
-    for a in (False, True)
-    for b in (False, True)
-    for c in (False, True)
-}
-NO_SATURATION = _SATURATIONS[(False, False, False)]
+#: the eight Saturation values, indexed 4·speed + 2·turn_rate + alt_rate
+_SATURATIONS = tuple(
+    Saturation(a, b, c) for a in (False, True) for b in (False, True) for c in (False, True)
+)
+NO_SATURATION = _SATURATIONS[0]
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +289,7 @@ class VehicleLimits:
             return cmd, NO_SATURATION
         vc = min(max(v, self.min_speed_mps), self.max_speed_mps)
         wc = min(max(w, -wmax), wmax)
-        return HoldCommand(vc, wc, cmd.alt_m), Saturation.of(vc != v, wc != w)
+        return HoldCommand._trusted(vc, wc, cmd.alt_m), Saturation.of(vc != v, wc != w)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,14 +1,18 @@
+import dataclasses
 import math
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from uavform.controllers.base import ControllerStep, Event, ExtendedInput
 from uavform.errors import InvalidValueError
 from uavform.types import (
+    NO_SATURATION,
     FormationSetpoint,
     HoldCommand,
     LeaderFrameOffset,
+    Pose,
     Saturation,
     VehicleLimits,
     VehicleState,
@@ -107,3 +111,39 @@ def test_frozen():
     s = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0)
     with pytest.raises(AttributeError):
         s.speed_mps = 3.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("cls", "values"),
+    [
+        (VehicleState, (1.0, 150.0, 20.0, 900.0, 3.1, 20.0, 0.01, -0.5, 0.2, -0.0)),
+        (Pose, (1.0, 150.0, 20.0, 900.0, 3.1)),
+        (HoldCommand, (20.0, -0.1, 1000.0)),
+        (ExtendedInput, (0.3, -0.2)),
+    ],
+)
+def test_trusted_constructors_build_equal_frozen_values(cls, values):
+    """``_trusted`` (hot paths: no checks) builds the same value as the constructor."""
+    fast, checked = cls._trusted(*values), cls(*values)
+    assert fast == checked and hash(fast) == hash(checked) and repr(fast) == repr(checked)
+    assert type(fast) is cls
+    with pytest.raises(AttributeError):
+        setattr(fast, dataclasses.fields(cls)[0].name, 0.0)
+
+
+def test_trusted_controller_step_equals_the_constructor():
+    out = ExtendedInput(0.3, -0.2)
+    info = {"e1": 1.0}
+    fast = ControllerStep._trusted(out, None, frozenset({Event.SPEED_GUARD}), info)
+    assert fast == ControllerStep(out, None, frozenset({Event.SPEED_GUARD}), info)
+    assert fast.plan == () and fast.info is info
+
+
+def test_saturation_of_is_the_shared_instance_of_each_combination():
+    for speed in (False, True):
+        for turn in (False, True):
+            for alt in (False, True):
+                sat = Saturation.of(speed, turn, alt)
+                assert sat == Saturation(speed, turn, alt)
+                assert sat is Saturation.of(int(speed), turn, alt)  # truthiness, shared
+    assert Saturation.of() is NO_SATURATION

@@ -78,19 +78,10 @@ class Measurement(NamedTuple):
     events: frozenset[Event]
 
 
-class ErrorState(NamedTuple):
-    """:class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ of (4.9) — what every Chapter 4
-    law (C1, C2, C3) starts from (:func:`error_state`)."""
-
-    l: float
-    eta: float
-    gamma: float
-    v: float
-    e1: float
-    e2: float
-    ed1: float
-    ed2: float
-    events: frozenset[Event]
+#: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ of (4.9), as a plain tuple
+#: ``(l, η, γ, V_k, e1, e2, ė1, ė2, events)`` — what every Chapter 4 law (C1, C2, C3) starts
+#: from (:func:`error_state`; a tuple, not a NamedTuple: it is built on every step)
+ErrorState = tuple[float, float, float, float, float, float, float, float, frozenset[Event]]
 
 
 def measure(
@@ -99,23 +90,8 @@ def measure(
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    l_true, eta, gamma = relative_polar(
-        leader.north_m, leader.east_m, leader.heading_rad,
-        own.north_m, own.east_m, own.heading_rad,
-    )  # fmt: skip
-    l = l_true
-    v = own.speed_mps
-    events = _NO_EVENTS
-    if l < guards.range_guard_m or abs(v) < guards.speed_guard_mps:
-        ev = set()
-        if l < guards.range_guard_m:
-            l = guards.range_guard_m
-            ev.add(Event.RANGE_GUARD)
-        if abs(v) < guards.speed_guard_mps:
-            v = guards.speed_guard_mps if v >= 0.0 else -guards.speed_guard_mps
-            ev.add(Event.SPEED_GUARD)
-        events = frozenset(ev)
-    return Measurement(l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta), events)
+    l, eta, gamma, v, e1, e2, _, _, events = error_state(own, leader, sp, guards, 0.0, 0.0)
+    return Measurement(l, eta, gamma, v, e1, e2, events)
 
 
 def error_state(
@@ -129,13 +105,27 @@ def error_state(
     """The shared preamble of C1 (4.15), C2 (4.24) and C3 (4.30): :func:`measure`, then
     Ḟ of (4.9) with the leader's (V_j, ω_j) — its own for C1/C2, the tracker's estimate
     for C3 — and ė = Ḟ^d − Ḟ."""
-    m = measure(own, leader, sp, guards)
-    ldot, etadot = formation_rates(
-        m.l, m.eta, m.gamma, m.v, leader_speed_mps, leader_turn_rate_rad_s
-    )
-    return ErrorState(
-        m.l, m.eta, m.gamma, m.v, m.e1, m.e2,
-        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, m.events,
+    l_true, eta, gamma = relative_polar(
+        leader.north_m, leader.east_m, leader.heading_rad,
+        own.north_m, own.east_m, own.heading_rad,
+    )  # fmt: skip
+    l = l_true
+    v = own.speed_mps
+    events = _NO_EVENTS
+    range_guard, speed_guard = guards.range_guard_m, guards.speed_guard_mps
+    if l < range_guard or abs(v) < speed_guard:
+        ev = set()
+        if l < range_guard:
+            l = range_guard
+            ev.add(Event.RANGE_GUARD)
+        if abs(v) < speed_guard:
+            v = speed_guard if v >= 0.0 else -speed_guard
+            ev.add(Event.SPEED_GUARD)
+        events = frozenset(ev)
+    ldot, etadot = formation_rates(l, eta, gamma, v, leader_speed_mps, leader_turn_rate_rad_s)
+    return (
+        l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta),
+        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, events,
     )  # fmt: skip
 
 
@@ -195,15 +185,19 @@ def sliding_terms(
     sg, cg = math.sin(gamma), math.cos(gamma)
     se, ce = math.sin(eta), math.cos(eta)
     ldot, etadot = formation_rates(l, eta, gamma, v, vj, wj)
-    dg1_dgamma = (-sg, -cg / l)
-    dg1_dl = (0.0, sg / (l * l))
-    g2 = (-ce, se / l)
-    g2_dot = (se * etadot, ce * etadot / l - se * ldot / (l * l))
-    g3 = (0.0, -1.0)
-    out = []
-    for i in range(2):
-        bracket = (dg1_dgamma[i] * etadot + dg1_dl[i] * ldot) * v
-        f1w = -g2_dot[i] * vj - dg1_dgamma[i] * v * wj
-        f2w = -g2[i] * vj_dot - g3[i] * wj_dot
-        out.append(-bracket + f1w + f2w)
-    return out[0], out[1]
+    # the two rows of -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1 ϖ_j + f2 ϖ̇_j written out, in the
+    # order of the general form (the zero entries of ∂g1/∂l and g3 in the first row are kept
+    # as products: the same rounding and signed zeros)
+    dg1_dgamma_2, dg1_dl_2 = -cg / l, sg / (l * l)
+    g2_dot_2 = ce * etadot / l - se * ldot / (l * l)
+    t1 = (
+        -((-sg * etadot + 0.0 * ldot) * v)
+        + (-(se * etadot) * vj + sg * v * wj)
+        + (ce * vj_dot - 0.0 * wj_dot)
+    )
+    t2 = (
+        -((dg1_dgamma_2 * etadot + dg1_dl_2 * ldot) * v)
+        + (-g2_dot_2 * vj - dg1_dgamma_2 * v * wj)
+        + (-(se / l) * vj_dot + wj_dot)
+    )
+    return t1, t2

@@ -23,7 +23,9 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
-from uavform.types import Pose, VehicleState, all_finite, require_finite
+from uavform.types import Pose, VehicleState, all_finite, require_finite, slot_setters
+
+_new = object.__new__
 
 
 class OutputKind(Enum):
@@ -46,6 +48,15 @@ class ExtendedInput:
     def __post_init__(self) -> None:
         if not all_finite(self.speed_rate_mps2, self.turn_rate_rad_s):
             require_finite(self)
+
+    @classmethod
+    def _trusted(cls, speed_rate_mps2: float, turn_rate_rad_s: float) -> ExtendedInput:
+        """An input of values known finite, without the checks (hot paths)."""
+        s0, s1 = _EXTENDED_SET
+        u = _new(cls)
+        s0(u, speed_rate_mps2)
+        s1(u, turn_rate_rad_s)
+        return u
 
     def as_tuple(self) -> tuple[float, float]:
         return (self.speed_rate_mps2, self.turn_rate_rad_s)
@@ -89,6 +100,28 @@ class ControllerStep:
     #: predicted input sequence u(k+1..k+H) as (v, ω) pairs, published to followers
     #: (dual-mode MPC, §5.3 step 2(d)); empty for controllers that do not predict.
     plan: tuple[tuple[float, float], ...] = ()
+
+    @classmethod
+    def _trusted(
+        cls,
+        output: ExtendedInput | VelocityInput,
+        memory: Any,
+        events: frozenset[Event],
+        info: dict[str, float],
+    ) -> ControllerStep:
+        """A step without a plan, built directly (the per-step path of C1-C3)."""
+        s0, s1, s2, s3, s4 = _STEP_SET
+        r = _new(cls)
+        s0(r, output)
+        s1(r, memory)
+        s2(r, events)
+        s3(r, info)
+        s4(r, ())
+        return r
+
+
+_EXTENDED_SET = slot_setters(ExtendedInput)
+_STEP_SET = slot_setters(ControllerStep)
 
 
 @dataclass(frozen=True, slots=True)

@@ -86,8 +86,8 @@ def finish(
     if not (math.isfinite(u1) and math.isfinite(u2)):
         u1 = u2 = 0.0
         events = events | {Event.NONFINITE_OUTPUT}
-    return ControllerStep(
-        ExtendedInput(u1, u2),
+    return ControllerStep._trusted(
+        ExtendedInput._trusted(u1, u2),
         memory,
         events,
         {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2},

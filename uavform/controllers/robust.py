@@ -151,8 +151,9 @@ class RobustController(SettingsController):
                 leader.alt_m,
                 track.heading_rad + track.turn_rate_rad_s * lead_t,
             )
+        vj = track.speed_mps
         l, _eta, gam, v, e1, e2, ed1, ed2, events = error_state(
-            own, leader, setpoint, st.guards, track.speed_mps, track.turn_rate_rad_s
+            own, leader, setpoint, st.guards, vj, track.turn_rate_rad_s
         )
         q1, q2 = vk_squared_term(l, gam)
         sw, width = st.switching, st.switching_width
@@ -171,6 +172,6 @@ class RobustController(SettingsController):
             - st.beta2 * sw.apply(e2, width)
         )
         out = finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2, track)
-        out.info["leader_speed_est_mps"] = track.speed_mps
+        out.info["leader_speed_est_mps"] = vj
         out.info["leader_turn_rate_est_rad_s"] = track.turn_rate_rad_s
         return out
