@@ -104,9 +104,10 @@ class SimVehicle:
         clipped, sat = self.limits.clamp(cmd)
         if self._alt_saturated:
             sat = Saturation.of(sat.speed, sat.turn_rate, True)
-        self._cmd = clipped
+        if clipped is not self._cmd:  # the state's V̇, ω̇ follow the command in force
+            self._cmd = clipped
+            self._state = None
         self.last_saturation = sat
-        self._state = None
         return sat
 
     @property
@@ -134,7 +135,8 @@ class SimVehicle:
             wdot = (w_in * p.turn_rate_gain - w) / p.tau_turn_s
         else:
             wdot = (w - self._prev_w) / self.dt_s
-        self._state = VehicleState(self.t_s, n, e, h, psi, v, w, hd, vdot, wdot)
+        # the model's own finite values: no re-validation (uavform.types, ``_trusted``)
+        self._state = VehicleState._trusted(self.t_s, n, e, h, psi, v, w, hd, vdot, wdot)
         return self._state
 
     def reference_state(self) -> VehicleState:
@@ -153,7 +155,7 @@ class SimVehicle:
         )
         if v == st.speed_mps and w == st.turn_rate_rad_s:
             return st
-        return VehicleState(
+        return VehicleState._trusted(
             st.t_s, st.north_m, st.east_m, st.alt_m, st.heading_rad, v, w,
             st.climb_rate_mps, st.speed_rate_mps2, st.turn_accel_rad_s2,
         )  # fmt: skip

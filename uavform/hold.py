@@ -101,7 +101,10 @@ class HoldMapper:
             raise InvalidValueError("dt_s", dt_s, "a finite number > 0")
         self.limits = limits
         self.dt_s = dt_s
-        self.settings = settings or HoldMappingSettings()
+        self.settings = st = settings or HoldMappingSettings()
+        # the per-step constants of ``map`` (its arithmetic, done once)
+        self._bleed = min(1.0, dt_s / st.speed_ref_bleed_s) if st.speed_ref_bleed_s > 0.0 else 0.0
+        self._turn_filter = min(1.0, dt_s / st.turn_filter_s) if st.turn_filter_s > 0.0 else 1.0
 
     def reset(self, own: VehicleState) -> HoldMemory:
         lim = self.limits
@@ -125,15 +128,15 @@ class HoldMapper:
             sat = Saturation.of(vc != v_want, wc != w_want)
             return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(vc, wc), sat
         st = self.settings
-        a = output.speed_rate_mps2
+        dt = self.dt_s
+        a = a_in = output.speed_rate_mps2
         if st.max_accel_mps2 > 0.0 and a > st.max_accel_mps2:
             a = st.max_accel_mps2
         if st.max_decel_mps2 > 0.0 and a < -st.max_decel_mps2:
             a = -st.max_decel_mps2
-        rate_clipped = a != output.speed_rate_mps2
-        ref = memory.speed_ref_mps + a * self.dt_s
+        ref = memory.speed_ref_mps + a * dt
         if st.speed_ref_bleed_s > 0.0:
-            ref += (own.speed_mps - ref) * min(1.0, self.dt_s / st.speed_ref_bleed_s)
+            ref += (own.speed_mps - ref) * self._bleed
         ref_c = _clip(ref, vmin, vmax)
         v_want = ref_c + st.tau_speed_s * a + st.speed_gain * (ref_c - own.speed_mps)
         vc = _clip(v_want, vmin, vmax)
@@ -141,12 +144,10 @@ class HoldMapper:
         # proportional loop on the measured turn rate
         w_raw = output.turn_rate_rad_s
         wd = _clip(w_raw, -wmax, wmax)
-        raw_rate = (wd - memory.turn_des_rad_s) / self.dt_s
-        f = min(1.0, self.dt_s / st.turn_filter_s) if st.turn_filter_s > 0.0 else 1.0
-        wdot = memory.turn_des_rate_rad_s2 + f * (raw_rate - memory.turn_des_rate_rad_s2)
+        raw_rate = (wd - memory.turn_des_rad_s) / dt
+        prev_rate = memory.turn_des_rate_rad_s2
+        wdot = prev_rate + self._turn_filter * (raw_rate - prev_rate)
         w_want = wd + st.tau_turn_s * wdot + st.turn_rate_gain * (wd - own.turn_rate_rad_s)
         wc = _clip(w_want, -wmax, wmax)
-        sat = Saturation.of(
-            rate_clipped or ref_c != ref or vc != v_want, wd != w_raw or wc != w_want
-        )
+        sat = Saturation.of(a != a_in or ref_c != ref or vc != v_want, wd != w_raw or wc != w_want)
         return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(ref_c, wd, wdot), sat
