@@ -1,20 +1,27 @@
 """One follower's upper layer, shared by every way of running a fleet.
 
 :class:`FollowerAgent` holds a follower's controller, its memory, the hold-command mapping
-and the per-run statistics; :class:`PlanBoard` carries the MPC plans that leaders publish
-(§5.3 step 2(d)).  The lockstep runner (:mod:`uavform.app.runner`) and the MAVLink runner
-(:mod:`uavform.app.mavlink_run`) drive the same agents — the same controller code runs in
-every setting.
+and the per-run statistics (:mod:`uavform.app.agent_stats`); the MPC plans that leaders
+publish (§5.3 step 2(d)) travel on a :class:`~uavform.app.plans.PlanBoard`.  The lockstep
+runner (:mod:`uavform.app.runner`) and the MAVLink runner (:mod:`uavform.app.mavlink_run`)
+drive the same agents — the same controller code runs in every setting.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
+from uavform.app.agent_stats import (
+    LOG_COLUMNS,
+    SETTLE_BEARING_RAD,
+    SETTLE_RANGE_M,
+    FollowerStats,
+    FollowerSummary,
+    leader_row,
+)
+from uavform.app.plans import Plan, PlanBoard, schedule_plan, segment_at, setpoint_at
 from uavform.controllers import registry
 from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
 from uavform.governor import GovernorMemory, govern
@@ -39,121 +46,6 @@ from uavform.types import (
     wrap_pi,
 )
 
-LOG_COLUMNS = (
-    "t_s",
-    "vehicle",
-    "north_m",
-    "east_m",
-    "alt_m",
-    "heading_rad",
-    "speed_mps",
-    "turn_rate_rad_s",
-    "cmd_speed_mps",
-    "cmd_turn_rate_rad_s",
-    "cmd_alt_m",
-    "leader",
-    "range_m",
-    "bearing_rad",
-    "range_error_m",
-    "bearing_error_rad",
-    "u1",
-    "u2",
-    "saturated",
-    "events",
-)
-
-#: column name -> index in a log row
-_COL = {name: i for i, name in enumerate(LOG_COLUMNS)}
-
-SETTLE_RANGE_M = 1.0
-SETTLE_BEARING_RAD = 0.01
-
-Plan = tuple[tuple[float, float], ...]
-
-
-@dataclass
-class FollowerSummary:
-    """Per-follower results (summary.json)."""
-
-    leader: str
-    controller: str
-    final_range_error_m: float
-    final_bearing_error_rad: float
-    settle_time_s: float | None
-    max_abs_cmd_speed_mps: float
-    max_abs_cmd_turn_rate_rad_s: float
-    min_range_m: float
-    control_energy: float
-    saturated_fraction: float
-    events: dict[str, int]
-    #: formation errors from ``metrics_from_s`` (the scenario's acquisition time) on
-    metrics_from_s: float = 0.0
-    rms_range_error_m: float = math.nan
-    rms_bearing_error_rad: float = math.nan
-    max_abs_range_error_m: float = math.nan
-    max_abs_bearing_error_rad: float = math.nan
-
-    def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
-
-
-def segment_at(schedule: tuple[ScheduleSegment, ...], t_s: float) -> ScheduleSegment | None:
-    """The schedule segment in force at ``t_s`` (None before the first)."""
-    seg = None
-    for s in schedule:
-        if s.t_s <= t_s + 1e-9:
-            seg = s
-        else:
-            break
-    return seg
-
-
-def setpoint_at(f: FollowerSpec, t_s: float) -> FormationSetpoint | LeaderFrameOffset:
-    """The follower's set point in force at ``t_s`` (runtime changes, §7.3.1)."""
-    sp = f.setpoint
-    for t_change, new in f.setpoint_changes:
-        if t_change <= t_s + 1e-9:
-            sp = new
-    return sp
-
-
-def schedule_plan(schedule: tuple[ScheduleSegment, ...], t_s: float, dt_s: float, n: int) -> Plan:
-    """A scripted leader's plan: its schedule sampled every ``dt_s`` from ``t_s``."""
-    out = []
-    for i in range(n):
-        seg = segment_at(schedule, t_s + i * dt_s)
-        out.append((seg.speed_mps, seg.turn_rate_rad_s) if seg else (0.0, 0.0))
-    return tuple(out)
-
-
-class PlanBoard:
-    """Published plans: vehicle → (start t_s, spacing s, inputs).  A plan computed during a
-    tick is transmitted over the interval: visible from the next tick (``commit``)."""
-
-    def __init__(self, schedules: dict[str, tuple[ScheduleSegment, ...]]) -> None:
-        self.schedules = schedules
-        self.plans: dict[str, tuple[float, float, Plan]] = {}
-        self.pending: dict[str, tuple[float, float, Plan]] = {}
-
-    def publish(self, vid: str, start_t_s: float, dt_s: float, plan: Plan) -> None:
-        if vid not in self.plans or self.plans[vid][0] != start_t_s:
-            self.pending[vid] = (start_t_s, dt_s, plan)
-
-    def commit(self) -> None:
-        if self.pending:
-            self.plans.update(self.pending)
-            self.pending.clear()
-
-    def plan_for(self, leader: str, t_s: float, dt_s: float) -> tuple[Plan, float]:
-        """(inputs from ``t_s`` on, spacing) of a leader's plan as a follower sees it."""
-        if leader in self.schedules:
-            return schedule_plan(self.schedules[leader], t_s, dt_s, 64), dt_s
-        if leader in self.plans:
-            start, pdt, inputs = self.plans[leader]
-            drop = max(0, math.floor((t_s - start) / pdt + 1e-9))
-            return inputs[drop:], pdt
-        return (), dt_s
-
 
 class FollowerAgent:
     """A follower's controller, memory, hold mapping and statistics."""
@@ -165,9 +57,11 @@ class FollowerAgent:
         "fallback_kinds",
         "fallback_memory",
         "gov_memory",
+        "governor",
         "hold",
         "hold_memory",
         "in_flight",
+        "kinds",
         "last",
         "leader",
         "leader_kind",
@@ -176,6 +70,7 @@ class FollowerAgent:
         "memory",
         "metrics_from_s",
         "name",
+        "period_s",
         "plan_dt_s",
         "predictor",
         "setpoint_kind",
@@ -204,6 +99,7 @@ class FollowerAgent:
         self.vid = spec.follower
         self.leader = spec.leader
         self.name = spec.controller.type
+        self.period_s = spec.controller.period_s
         self.controller = registry.build(spec.controller.type, spec.controller.settings)
         self.memory = self.controller.reset()
         self.every = round(spec.controller.period_s / dt_s)
@@ -211,6 +107,10 @@ class FollowerAgent:
         self.hold_memory = self.hold.reset(own)
         self.leader_kind = getattr(self.controller, "leader_input", VehicleState)
         self.setpoint_kind = getattr(self.controller, "setpoint_input", None)
+        self.kinds = (self.leader_kind, self.setpoint_kind)
+        #: the reference governor (uavform.governor), None when it is off
+        gov = spec.controller.governor
+        self.governor = gov if gov.enabled else None
         # link supervision (uavform.supervision): the fallback is stepped every update
         # (shadow), so its memory is warm when the link degrades
         fb = spec.fallback
@@ -252,23 +152,7 @@ class FollowerAgent:
             else None
         )
         self.gov_memory: GovernorMemory | None = None
-        self.stats: dict[str, Any] = {
-            "events": {},
-            "energy": 0.0,
-            "max_v": 0.0,
-            "max_w": 0.0,
-            "min_range": math.inf,
-            "sat": 0,
-            "n": 0,
-            "settled_from": None,
-            "last_row": None,
-            # errors from metrics_from_s on: Σe_l², Σe_η², n, max|e_l|, max|e_η|
-            "m_l2": 0.0,
-            "m_b2": 0.0,
-            "m_n": 0,
-            "m_lmax": 0.0,
-            "m_bmax": 0.0,
-        }
+        self.stats = FollowerStats(metrics_from_s)
 
     def due(self, k: int) -> bool:
         """Whether the controller updates at tick ``k`` (its own period, ZOH in between)."""
@@ -290,26 +174,23 @@ class FollowerAgent:
         in_flight = self.in_flight
         st_ctrl, t_ctrl = st, t
         if in_flight is not None:  # evaluate the law where the next command takes effect
-            st_ctrl = predict_own(st, in_flight, self.spec.controller.period_s, self.predictor)
+            st_ctrl = predict_own(st, in_flight, self.period_s, self.predictor)
             t_ctrl = t + (st_ctrl.t_s - st.t_s)
             if self.leader_kind is not Pose:
                 lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)
         mode = self.link_mode
         if mode is LinkMode.LOST:
             return self._failsafe(t, st_ctrl)
-        gov = self.spec.controller.governor
-        if gov.enabled and isinstance(sp, FormationSetpoint):
+        gov = self.governor
+        if gov is not None and isinstance(sp, FormationSetpoint):
             rng, brg, _ = relative_polar(
                 lst.north_m, lst.east_m, lst.heading_rad,
                 st_ctrl.north_m, st_ctrl.east_m, st_ctrl.heading_rad,
             )  # fmt: skip
-            sp, self.gov_memory = govern(
-                rng, brg, sp, self.gov_memory, gov, self.spec.controller.period_s
-            )
+            sp, self.gov_memory = govern(rng, brg, sp, self.gov_memory, gov, self.period_s)
         res = self._law(
-            self.controller, self.memory, (self.leader_kind, self.setpoint_kind),
-            t, t_ctrl, st_ctrl, lst, sp, board,
-        )  # fmt: skip
+            self.controller, self.memory, self.kinds, t, t_ctrl, st_ctrl, lst, sp, board
+        )
         self.memory = res.memory
         if self.fallback is not None:
             fres = self._law(
@@ -358,17 +239,16 @@ class FollowerAgent:
     def _supervise(self, t: float, link: LinkSample) -> None:
         before = self.link_mode
         mode, self.sup_memory, why = supervise(
-            t, self.spec.controller.period_s, link, self.sup_memory, self.sup_settings
+            t, self.period_s, link, self.sup_memory, self.sup_settings
         )
         self.link_mode = mode  # DEGRADED without a fallback: the primary law goes on
         if why is None:
             return
         self.switches.append((t, before.value, mode.value, why))
-        ev = self.stats["events"]
-        name = f"link_{mode.value}"
-        ev[name] = ev.get(name, 0) + 1
+        stats = self.stats
+        stats.count(f"link_{mode.value}")
         if mode is LinkMode.LOST and self.leader_schedule:
-            ev["successor"] = ev.get("successor", 0) + 1  # flies the lost root's schedule
+            stats.count("successor")  # flies the lost root's schedule
         if (
             mode is LinkMode.LOST
             and self.successor is not None
@@ -379,7 +259,7 @@ class FollowerAgent:
             # update on (this one flies the failsafe), fresh memories (C3's tracker would
             # see the jump), the new link supervised afresh
             self.switches.append((t, "lost", "reattached", f"to successor {self.successor}"))
-            ev["reattached"] = ev.get("reattached", 0) + 1
+            stats.count("reattached")
             self.leader = self.successor
             self.memory = self.controller.reset()
             self.gov_memory = None
@@ -408,15 +288,9 @@ class FollowerAgent:
     ) -> tuple[HoldCommand, ControllerStep]:
         if self.in_flight is not None:
             self.in_flight.append(cmd)
-        self.last = (cmd, res)
-        stats = self.stats
-        if res.events:
-            ev = stats["events"]
-            for e in res.events:
-                ev[e.value] = ev.get(e.value, 0) + 1
-        stats["sat"] += saturated
-        stats["n"] += 1
-        return self.last
+        self.last = last = (cmd, res)
+        self.stats.update(res.events, saturated)
+        return last
 
     def record(
         self,
@@ -439,57 +313,18 @@ class FollowerAgent:
             d_b = math.atan2(sp.right_m, sp.forward_m) if d_l > 0.0 else brg
         e_l = d_l - rng
         e_b = wrap_pi(d_b - brg)
-        s = self.stats
         v, w = cmd.speed_mps, cmd.turn_rate_rad_s
-        s["energy"] += (v * v + w * w) * dt
-        if abs(v) > s["max_v"]:
-            s["max_v"] = abs(v)
-        if abs(w) > s["max_w"]:
-            s["max_w"] = abs(w)
-        if rng < s["min_range"]:
-            s["min_range"] = rng
-        if t >= self.metrics_from_s - 1e-9:
-            s["m_l2"] += e_l * e_l
-            s["m_b2"] += e_b * e_b
-            s["m_n"] += 1
-            s["m_lmax"] = max(s["m_lmax"], abs(e_l))
-            s["m_bmax"] = max(s["m_bmax"], abs(e_b))
-        if abs(e_l) < SETTLE_RANGE_M and abs(e_b) < SETTLE_BEARING_RAD:
-            if s["settled_from"] is None:
-                s["settled_from"] = t
-        else:
-            s["settled_from"] = None
+        self.stats.add(t, rng, e_l, e_b, v, w, dt)
         u1, u2 = res.output.as_tuple()
         events = "|".join(sorted(e.value for e in res.events)) if res.events else ""
-        row = (
+        return (
             t, self.vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
             st.turn_rate_rad_s, v, w, cmd.alt_m, self.leader, rng, brg, e_l, e_b, u1, u2,
             int(saturated), events,
         )  # fmt: skip
-        s["last_row"] = row
-        return row
 
     def summary(self) -> FollowerSummary:
-        s = self.stats
-        r = s["last_row"]
-        return FollowerSummary(
-            leader=self.leader,
-            controller=self.name,
-            final_range_error_m=r[_COL["range_error_m"]] if r else math.nan,
-            final_bearing_error_rad=r[_COL["bearing_error_rad"]] if r else math.nan,
-            settle_time_s=s["settled_from"],
-            max_abs_cmd_speed_mps=s["max_v"],
-            max_abs_cmd_turn_rate_rad_s=s["max_w"],
-            min_range_m=s["min_range"],
-            control_energy=s["energy"],
-            saturated_fraction=s["sat"] / max(1, s["n"]),
-            events=dict(sorted(s["events"].items())),
-            metrics_from_s=self.metrics_from_s,
-            rms_range_error_m=math.sqrt(s["m_l2"] / s["m_n"]) if s["m_n"] else math.nan,
-            rms_bearing_error_rad=math.sqrt(s["m_b2"] / s["m_n"]) if s["m_n"] else math.nan,
-            max_abs_range_error_m=s["m_lmax"] if s["m_n"] else math.nan,
-            max_abs_bearing_error_rad=s["m_bmax"] if s["m_n"] else math.nan,
-        )
+        return self.stats.summary(self.leader, self.name)
 
 
 def sibling_setpoint(
@@ -511,26 +346,17 @@ def sibling_setpoint(
         return off
 
 
-def leader_row(
-    t: float, vid: str, st: VehicleState, cmd: HoldCommand, saturated: bool
-) -> tuple[Any, ...]:
-    """The log row of a scripted (root) vehicle."""
-    return (
-        t, vid, st.north_m, st.east_m, st.alt_m, st.heading_rad, st.speed_mps,
-        st.turn_rate_rad_s, cmd.speed_mps, cmd.turn_rate_rad_s, cmd.alt_m,
-        "", "", "", "", "", "", "", int(saturated), "",
-    )  # fmt: skip
-
-
 __all__ = [
     "LOG_COLUMNS",
+    "SETTLE_BEARING_RAD",
+    "SETTLE_RANGE_M",
     "FollowerAgent",
     "FollowerSummary",
+    "Plan",
     "PlanBoard",
     "leader_row",
     "schedule_plan",
     "segment_at",
     "setpoint_at",
+    "sibling_setpoint",
 ]
-
-_unused: Callable[..., Any] | None = None

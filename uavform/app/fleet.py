@@ -21,7 +21,9 @@ from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from uavform.app.agent import FollowerAgent, PlanBoard, leader_row, setpoint_at
+from uavform.app.agent import FollowerAgent
+from uavform.app.agent_stats import leader_row
+from uavform.app.plans import PlanBoard, setpoint_at
 from uavform.autopilot import HoldingAutopilot
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
@@ -116,12 +118,14 @@ def run_fleet(
     fleet.ticks = n_steps + 1
     agents = fleet.agents
     commands = {vid: initial_command(scenario, vid) for vid in scripted}
-    #: scripted manoeuvres slewed so the followers can fly them (uavform.shaping)
+    #: scripted manoeuvres slewed so the followers can fly them (uavform.shaping): the
+    #: vehicles whose shaping is on
     shaping = {
         v.id: v.shaping.for_followers(f.setpoint for f in scenario.followers if f.leader == v.id)
         for v in scenario.vehicles
         if v.id in scripted
     }
+    shaping = {vid: sh for vid, sh in shaping.items() if sh.enabled}
     shaped = dict(commands)
     next_segment = dict.fromkeys(scripted, 0)
     order = [v for v in scenario.graph.topological_order() if own is None or v in own]
@@ -172,7 +176,7 @@ def run_fleet(
                     j += 1
                 next_segment[vid] = j
                 cmd = commands[vid]
-                if shaping[vid].enabled:
+                if vid in shaping:
                     cmd = shaped[vid] = shape(shaped[vid], cmd, shaping[vid], dt)
                 sat = _send(vid, veh, cmd)
                 sink(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
