@@ -380,9 +380,15 @@ class MavlinkAutopilot:
             return
         state = self.decoder.update(msg, local_s)
         if state is not None:
+            state = self._refine_state(msg, state)
             self._state = state
             for fn in self._state_listeners:
                 fn(state)
+
+    def _refine_state(self, msg, state: VehicleState) -> VehicleState:
+        """The decoded ``state`` as the formation sees it (firmware specific; default: as
+        decoded).  Called in the reader thread for every decoded state, with its message."""
+        return state
 
     def _note_async_rejection(self, p: PendingCommand) -> None:
         with self._lock:

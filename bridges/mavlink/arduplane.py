@@ -38,16 +38,41 @@ damped second-order mode, which a first-order hold ω̇ = (ω_c − ω)/τ_ω (4
 hold, not a heading hold).  The target jumps by 2·lead when ω_c changes sign, but the bank
 demand sgn(ω_c)·atan(V|ω_c|/(k g)) is continuous through ω_c = 0 (measured: |ω| ≤ 0.003
 rad/s in straight flight with ω_c changing sign continually, docs/mavlink.md).  The
-alternative — SET_ATTITUDE_TARGET roll streaming — was not chosen because ArduPlane then
-also takes pitch and throttle from the message, bypassing TECS (our speed and altitude
-holds).
+alternative — SET_ATTITUDE_TARGET roll streaming — gives the same bank demand (ArduPlane
+takes roll alone when the type mask ignores the attitude and marks only the roll "rate"
+field, GCS_MAVLink_Plane.cpp; pitch and throttle then stay with TECS), so it would change
+nothing: measured on ArduPlane SITL, ``nav_roll`` is the clip to 0.01° at a constant ω_c
+and follows a change of ω_c within one 25 Hz sample.
+
+The path the formation sees (``PlaneTurnHold.path_frame``, on by default).  ArduPlane's
+airframe does not turn coordinated: measured on ArduPlane SITL (plane.parm, 20 m/s), the
+nose skids by β = χ − ψ of 0.2-0.4 rad per rad/s of turn rate (+0.03 rad at 0.1 rad/s) and swings by
+±0.04 rad for a second after every change of bank (roll rate drives a lightly damped yaw
+mode at ≈ 1 Hz, which also leaves a ±0.006 rad/s, 1 Hz yaw-rate oscillation at a constant
+command), while the roll itself follows the demand smoothly (2nd order, 20 % overshoot,
+roll steady to 0.05°).  The kinematics (4.2) that every controller linearises are those of
+the velocity vector, and ATTITUDE's yaw and body rates carry the yaw mode on top: a
+leader's ω̇ from them is ±0.05 rad/s² of noise, ×100 m of range in C1/C2's feed-forward.
+So the adapter reports
+
+    ψ  = χ, the course over the ground of GLOBAL_POSITION_INT's velocity (≥ 5 m/s), moved
+         on by ω̂ to the state's time;
+    ω̂  = k g tan φ / V_g + c, the coordinated-turn rate of the measured bank (V_g the
+         ground speed), plus c: the mean of χ̇ − k g tan φ / V_g low-passed over
+         ``trim_tau_s`` (so a wrong k or wind leaves no steady error);
+    ω̇  = the first-order filtered difference of ω̂ (``rate_filter_tau_s`` of the telemetry).
+
+Measured through it at constant commands: ω̂ sd 0.0004 rad/s (ATTITUDE's ψ̇: 0.006), the
+mean equal to the course rate's to 0.0005 rad/s.  The heading target the turn hold sends
+is still built from ATTITUDE's yaw, the angle the firmware's heading controller compares it
+with (from the course a straight leg would carry the skid offset into the bank demand).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 from bridges.mavlink import units
@@ -64,7 +89,7 @@ from bridges.mavlink.vocabulary import (
     PlaneMode,
 )
 from uavform.errors import InvalidValueError
-from uavform.types import HoldCommand, Saturation, wrap_pi
+from uavform.types import HoldCommand, Saturation, VehicleState, wrap_pi
 
 GRAVITY_MPS2 = 9.80665
 MIN_LATERAL_ACCEL_MPS2 = 0.05  # the firmware's floor for p3
@@ -80,6 +105,9 @@ class PlaneTurnHold:
     min_alt_m: float = 10.0  # altitude targets are kept >= this (0 and -1 are refused)
     refresh_s: float = 1.0  # re-send speed/altitude targets this often
     speed_ratio_tau_s: float = 2.0  # low-pass of airspeed / ground speed (vehicle time)
+    path_frame: bool = True  # report course and bank-based turn rate (module docstring)
+    trim_tau_s: float = 2.0  # low-pass of the course rate's offset from the bank's
+    course_min_speed_mps: float = 5.0  # below: the decoded heading and rate are kept
 
     def __post_init__(self) -> None:
         if not 0.2 <= self.lead_rad <= 2.5:
@@ -92,6 +120,10 @@ class PlaneTurnHold:
             raise InvalidValueError(
                 "speed_ratio_tau_s", self.speed_ratio_tau_s, "a finite number > 0 s"
             )
+        for name in ("trim_tau_s", "course_min_speed_mps"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise InvalidValueError(name, v, "a finite number > 0")
 
     def heading_target(self, heading_rad: float, speed_eas_mps: float, turn_rate_rad_s: float):
         """(ψ_target in [0, 360) deg, lateral-acceleration limit p3 m/s²) for ω_c."""
@@ -105,6 +137,82 @@ class PlaneTurnHold:
         """The bank the heading controller is clipped to: φ = atan(V ω / (k g))."""
         v_tas = max(speed_eas_mps, 1.0) * self.eas2tas
         return math.atan(v_tas * turn_rate_rad_s / (self.turn_gain * GRAVITY_MPS2))
+
+
+class PathEstimator:
+    """Course, bank-based turn rate and its derivative from raw ATTITUDE and
+    GLOBAL_POSITION_INT (module docstring); times are the messages' ``time_boot_ms``."""
+
+    def __init__(self, turn: PlaneTurnHold, rate_filter_tau_s: float) -> None:
+        self.turn = turn
+        self.rate_tau_s = rate_filter_tau_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.roll: float | None = None
+        self.yaw: float | None = None  # ATTITUDE's yaw (the heading controller's angle)
+        self.vel: tuple[float, float, float] | None = None  # (t, vn, ve)
+        self.course: tuple[float, float, float] | None = None  # (t, χ, ω_b at t)
+        self.trim = 0.0  # c
+        self._rate: tuple[float, float, float] | None = None  # (t, ω̂, ω̇)
+
+    def ingest(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            if math.isfinite(msg.roll) and math.isfinite(msg.yaw):
+                self.roll, self.yaw = float(msg.roll), float(msg.yaw)
+        elif kind == "GLOBAL_POSITION_INT":
+            t = msg.time_boot_ms * 1e-3
+            if self.vel is not None and t < self.vel[0] - 1.0:  # rebooted
+                self.reset()
+            self.vel = (t, msg.vx * 0.01, msg.vy * 0.01)
+            self._new_course(t)
+
+    def _ground_speed(self) -> float:
+        return 0.0 if self.vel is None else math.hypot(self.vel[1], self.vel[2])
+
+    def bank_rate(self) -> float | None:
+        """k g tan φ / V_g (None before a bank and a velocity above the threshold)."""
+        vg = self._ground_speed()
+        if self.roll is None or vg < self.turn.course_min_speed_mps:
+            return None
+        phi = min(max(self.roll, -1.4), 1.4)
+        return self.turn.turn_gain * GRAVITY_MPS2 * math.tan(phi) / vg
+
+    def _new_course(self, t: float) -> None:
+        wb = self.bank_rate()
+        if wb is None:
+            self.course = None
+            return
+        assert self.vel is not None
+        chi = math.atan2(self.vel[2], self.vel[1])
+        prev = self.course
+        if prev is not None and t > prev[0]:
+            dt = t - prev[0]
+            measured = wrap_pi(chi - prev[1]) / dt - 0.5 * (wb + prev[2])
+            self.trim += (measured - self.trim) * min(1.0, dt / self.turn.trim_tau_s)
+        if prev is None or t > prev[0]:
+            self.course = (t, chi, wb)
+
+    def refine(self, state: VehicleState, t: float | None) -> VehicleState:
+        """``state`` with ψ = χ, ω = ω̂, ω̇ = d ω̂/dt; unchanged while slower than the
+        threshold or before the first samples.  ``t``: the state's vehicle time."""
+        wb = self.bank_rate()
+        c = self.course
+        if wb is None or c is None or t is None:
+            self._rate = None
+            return state
+        w = wb + self.trim
+        age = min(max(t - c[0], 0.0), 0.5)
+        heading = wrap_pi(c[1] + w * age)
+        r = self._rate
+        acc = 0.0 if r is None else r[2]
+        if r is not None and t > r[0]:
+            dt = t - r[0]
+            acc += dt / (self.rate_tau_s + dt) * ((w - r[1]) / dt - acc)
+        if r is None or t > r[0]:
+            self._rate = (t, w, acc)
+        return replace(state, heading_rad=heading, turn_rate_rad_s=w, turn_accel_rad_s2=acc)
 
 
 class ArduPlaneAutopilot(MavlinkAutopilot):
@@ -121,6 +229,7 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
         self._ratio: float | None = None  # ρ̂ = airspeed / ground speed
         self._ratio_t: float | None = None
         self._ground_speed_state = config.telemetry.speed_source is not SpeedSource.AIRSPEED
+        self.path = PathEstimator(self.turn, config.telemetry.rate_filter_tau_s)
         super().__init__(config)
         self._sent_speed: float | None = None
         self._sent_alt: float | None = None
@@ -144,6 +253,13 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
         super()._on_message(msg, local_s)
         if msg.get_type() == "VFR_HUD":
             self._update_ratio(msg.airspeed, msg.groundspeed)
+
+    def _refine_state(self, msg, state: VehicleState) -> VehicleState:
+        if not self.turn.path_frame:
+            return state
+        self.path.ingest(msg)
+        t_ms = getattr(msg, "time_boot_ms", None)
+        return self.path.refine(state, None if t_ms is None else t_ms * 1e-3)
 
     def _update_ratio(self, air_mps: float, ground_mps: float) -> None:
         """Low-pass ρ̂ = air / ground over ``speed_ratio_tau_s`` of vehicle time."""
@@ -223,8 +339,9 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
         state = self._state
         if state is None:
             return
+        yaw = self.path.yaw if self.turn.path_frame and self.path.yaw is not None else None
         hdg_deg, accel = self.turn.heading_target(
-            state.heading_rad, state.speed_mps, cmd.turn_rate_rad_s
+            state.heading_rad if yaw is None else yaw, state.speed_mps, cmd.turn_rate_rad_s
         )
         self.last_heading_cmd = (hdg_deg, accel)
         self.change_heading(hdg_deg, accel, wait=False)
