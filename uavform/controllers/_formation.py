@@ -78,10 +78,13 @@ class Measurement(NamedTuple):
     events: frozenset[Event]
 
 
-#: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ of (4.9), as a plain tuple
-#: ``(l, η, γ, V_k, e1, e2, ė1, ė2, events)`` — what every Chapter 4 law (C1, C2, C3) starts
-#: from (:func:`error_state`; a tuple, not a NamedTuple: it is built on every step)
-ErrorState = tuple[float, float, float, float, float, float, float, float, frozenset[Event]]
+#: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ and the rates Ḟ = [l̇, η̇] of (4.9),
+#: as a plain tuple ``(l, η, γ, V_k, e1, e2, ė1, ė2, l̇, η̇, events)`` — what every Chapter 4
+#: law (C1, C2, C3) starts from (:func:`error_state`; a tuple, not a NamedTuple: it is built
+#: on every step)
+ErrorState = tuple[
+    float, float, float, float, float, float, float, float, float, float, frozenset[Event]
+]
 
 
 def measure(
@@ -90,7 +93,7 @@ def measure(
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    l, eta, gamma, v, e1, e2, _, _, events = error_state(own, leader, sp, guards, 0.0, 0.0)
+    l, eta, gamma, v, e1, e2, *_, events = error_state(own, leader, sp, guards, 0.0, 0.0)
     return Measurement(l, eta, gamma, v, e1, e2, events)
 
 
@@ -104,7 +107,7 @@ def error_state(
 ) -> ErrorState:
     """The shared preamble of C1 (4.15), C2 (4.24) and C3 (4.30): :func:`measure`, then
     Ḟ of (4.9) with the leader's (V_j, ω_j) — its own for C1/C2, the tracker's estimate
-    for C3 — and ė = Ḟ^d − Ḟ."""
+    for C3 — and ė = Ḟ^d − Ḟ (Ḟ too: C2's (4.21) uses it)."""
     l_true, eta, gamma = relative_polar(
         leader.north_m, leader.east_m, leader.heading_rad,
         own.north_m, own.east_m, own.heading_rad,
@@ -125,7 +128,7 @@ def error_state(
     ldot, etadot = formation_rates(l, eta, gamma, v, leader_speed_mps, leader_turn_rate_rad_s)
     return (
         l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta),
-        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, events,
+        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, ldot, etadot, events,
     )  # fmt: skip
 
 
@@ -173,18 +176,27 @@ def vk_squared_term(l: float, gamma: float) -> tuple[float, float]:
 
 
 def sliding_terms(
-    l: float, eta: float, gamma: float, v: float, vj: float, wj: float, vj_dot: float, wj_dot: float
+    l: float,
+    eta: float,
+    gamma: float,
+    v: float,
+    vj: float,
+    wj: float,
+    vj_dot: float,
+    wj_dot: float,
+    rates: tuple[float, float] | None = None,
 ) -> tuple[float, float]:
     """The leader- and V_k-dependent part of (4.21) in the thesis' decomposition:
 
         -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1(·) ϖ_j + f2(·) ϖ̇_j     (= -S of (4.14))
 
     with g1 = [cos γ, -sin γ / l] (4.18), g2 = [-cos η, sin η / l] (4.19), g3 = [0, -1] (4.20),
-    f1 = [-ġ2, -∂g1/∂γ V_k], f2 = [-g2, -g3], ϖ_j = [V_j, ω_j].
+    f1 = [-ġ2, -∂g1/∂γ V_k], f2 = [-g2, -g3], ϖ_j = [V_j, ω_j].  ``rates``: Ḟ = (l̇, η̇) of
+    (4.9) at these arguments if the caller has it (:func:`error_state`), else computed.
     """
     sg, cg = math.sin(gamma), math.cos(gamma)
     se, ce = math.sin(eta), math.cos(eta)
-    ldot, etadot = formation_rates(l, eta, gamma, v, vj, wj)
+    ldot, etadot = formation_rates(l, eta, gamma, v, vj, wj) if rates is None else rates
     # the two rows of -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1 ϖ_j + f2 ϖ̇_j written out, in the
     # order of the general form (the zero entries of ∂g1/∂l and g3 in the first row are kept
     # as products: the same rounding and signed zeros)

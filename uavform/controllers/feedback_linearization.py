@@ -62,7 +62,7 @@ class FeedbackLinearizationController(SettingsController):
     ) -> ControllerStep:
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+        l, eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
             own, leader, setpoint, st.guards, vj, wj
         )
         s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)

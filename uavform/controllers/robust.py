@@ -152,7 +152,7 @@ class RobustController(SettingsController):
                 track.heading_rad + track.turn_rate_rad_s * lead_t,
             )
         vj = track.speed_mps
-        l, _eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+        l, _eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
             own, leader, setpoint, st.guards, vj, track.turn_rate_rad_s
         )
         q1, q2 = vk_squared_term(l, gam)

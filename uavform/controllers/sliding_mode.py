@@ -78,13 +78,14 @@ class SlidingModeController(SettingsController):
     ) -> ControllerStep:
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, eta, gam, v, e1, e2, ed1, ed2, events = error_state(
+        l, eta, gam, v, e1, e2, ed1, ed2, ldot, etadot, events = error_state(
             own, leader, setpoint, st.guards, vj, wj
         )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
         t1, t2 = sliding_terms(
-            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2
-        )
+            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2,
+            (ldot, etadot),
+        )  # fmt: skip
         r1 = ed1 + st.k1 * e1
         r2 = ed2 + st.k2 * e2
         w1 = -setpoint.range_accel_mps2 - t1 - st.k1 * ed1 - st.phi(r1)
