@@ -1,13 +1,17 @@
 """Real-time factor of N JSBSim aircraft in lockstep with their agents (C2 chain behind a
-scripted leader, our autopilot at the FDM rate, 0.05 s control period).
+scripted leader; our autopilot's outer loops once per 0.05 s control period, its inner
+loops in JSBSim at the 100 Hz FDM rate).
 
-    .venv/bin/python bench/bench_jsbsim.py [N ...]     # default 1 3 10
+    .venv/bin/python bench/bench_jsbsim.py [N ...] [--repeat R]    # default 1 3 10, R = 3
 
-Prints simulated seconds per wall second for each N (run on a quiet machine)."""
+Prints, for each N, simulated seconds per second of wall time and of process CPU time,
+the best of R runs (CPU time is the steadier figure on a loaded machine; compare builds
+by interleaving runs of both on the same machine)."""
 
 from __future__ import annotations
 
 import copy
+import math
 import sys
 import time
 
@@ -36,13 +40,23 @@ def scenario(n: int, duration_s: float = 60.0):
 
 
 def main(argv: list[str]) -> None:
+    repeat = 3
+    if "--repeat" in argv:
+        i = argv.index("--repeat")
+        repeat = int(argv[i + 1])
+        argv = argv[:i] + argv[i + 2 :]
     for n in [int(a) for a in argv] or [1, 3, 10]:
-        sc = scenario(n)
-        t0 = time.perf_counter()
-        run(sc)
-        wall = time.perf_counter() - t0
+        wall = cpu = math.inf
+        for _ in range(repeat):
+            sc = scenario(n)
+            t0, c0 = time.perf_counter(), time.process_time()
+            run(sc)
+            wall = min(wall, time.perf_counter() - t0)
+            cpu = min(cpu, time.process_time() - c0)
+        ticks = sc.duration_s / sc.dt_s
         print(f"{n:3d} aircraft: {sc.duration_s / wall:7.1f}x real time "
-              f"({wall / (sc.duration_s / sc.dt_s) * 1e3:.2f} ms per control tick)")  # fmt: skip
+              f"({wall / ticks * 1e3:.2f} ms per control tick), "
+              f"CPU {sc.duration_s / cpu:7.1f}x ({cpu / ticks * 1e3:.2f} ms)")  # fmt: skip
 
 
 if __name__ == "__main__":

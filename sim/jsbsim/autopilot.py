@@ -155,6 +155,16 @@ class Surfaces(NamedTuple):
     climb_cmd_mps: float = 0.0
 
 
+class Demands(NamedTuple):
+    """What the outer loops ask of the inner ones (one control or FDM period)."""
+
+    bank_rad: float  # clipped to the bank limit, not yet slewed
+    pitch_rad: float
+    throttle: float
+    turn_rate_rad_s: float  # the clipped turn-rate command (the rudder's yaw-rate reference)
+    climb_mps: float
+
+
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
@@ -210,7 +220,14 @@ class HoldAutopilotLaw:
         return self._alt_ref
 
     def step(self, dt_s: float, s: AirframeSample, cmd: HoldCommand) -> Surfaces:
-        """One autopilot update over ``dt_s`` (the FDM period)."""
+        """One autopilot update over ``dt_s`` (the FDM period): :meth:`outer`, then
+        :meth:`inner`, both at this rate."""
+        return self.inner(dt_s, s, self.outer(dt_s, s, cmd))
+
+    def outer(self, dt_s: float, s: AirframeSample, cmd: HoldCommand) -> Demands:
+        """The outer loops over ``dt_s`` (the FDM period, or the control period when the
+        inner loops run faster): altitude governor → climb rate → pitch demand, throttle on
+        the energy-rate error, turn rate → bank demand (before the slew)."""
         g, lim = self.gains, self.limits
         v = max(s.airspeed_mps, 1.0)
         ground = self.ground_referenced and s.ground_speed_mps is not None
@@ -220,7 +237,8 @@ class HoldAutopilotLaw:
         want = cmd.speed_mps + (v - v_g) if ground else cmd.speed_mps
         # --- speed target: never below the stall margin, which a bank raises by √n
         # (n = 1/cos φ: the load factor of a level turn)
-        floor = lim.min_airspeed_mps / math.sqrt(max(math.cos(s.roll_rad), 0.5))
+        cos_phi = max(math.cos(s.roll_rad), 0.5)
+        floor = lim.min_airspeed_mps / math.sqrt(cos_phi)
         v_c = _clip(want, min(floor, lim.max_airspeed_mps), lim.max_airspeed_mps)
         # --- altitude governor → climb-rate demand
         if self._alt_ref is None:
@@ -237,23 +255,11 @@ class HoldAutopilotLaw:
         # --- climb rate → pitch (PI), lift compensation in a bank
         e_climb = climb_c - s.climb_rate_mps
         gamma_c = math.asin(_clip(climb_c / v, -0.5, 0.5))
-        cos_phi = max(math.cos(s.roll_rad), 0.5)
         lift_ff = g.turn_pitch_ff_rad * (1.0 / cos_phi - 1.0)
         pitch_c = gamma_c + self._i_climb + g.climb_p_rad_per_mps * e_climb + lift_ff
         pitch_sat = _clip(pitch_c, lim.min_pitch_rad, lim.max_pitch_rad)
         if pitch_sat == pitch_c or (pitch_c > pitch_sat) != (e_climb > 0.0):
             self._i_climb += g.climb_i_rad_per_m * e_climb * dt_s
-        pitch_c = pitch_sat
-        # --- pitch → elevator (PID; elevator −1 = nose up)
-        e_pitch = pitch_c - s.pitch_rad
-        elev = self._trim[2] - (
-            g.pitch_p_per_rad * e_pitch
-            - g.pitch_rate_d_per_rad_s * s.pitch_rate_rad_s
-            + self._i_pitch
-        )
-        elevator = _clip(elev, -1.0, 1.0)
-        if elevator == elev:
-            self._i_pitch = _clip(self._i_pitch + g.pitch_i_per_rad_s * e_pitch * dt_s, -0.5, 0.5)
         # --- throttle on the specific total-energy rate error (TECS-like): the speed error
         # plus the climb-rate deficit weighted g/V, so a sinking aircraft adds power even
         # when it is at or above its speed target (PI + climb feed-forward)
@@ -264,9 +270,8 @@ class HoldAutopilotLaw:
             self._i_speed += g.speed_i_per_m * e_v * dt_s
         # --- turn rate → bank (coordinated-turn feed-forward + PI)
         # (ground referenced: the course rate, whose coordinated-turn bank is atan(χ̇·V_g/g))
-        w_c = cmd.turn_rate_rad_s
-        w_max = lim.max_turn_rate_rad_s(v_g)
-        w_c = _clip(w_c, -w_max, w_max)
+        w_max = GRAVITY_MPS2 * math.tan(lim.bank_limit_rad) / v_g
+        w_c = _clip(cmd.turn_rate_rad_s, -w_max, w_max)
         # P on the heading rate (smooth), I on the course rate when ground referenced (it
         # trims out what the wind does to the turn, slowly: GNSS rates are noisy)
         e_w = w_c - s.heading_rate_rad_s
@@ -275,19 +280,37 @@ class HoldAutopilotLaw:
         bank_sat = _clip(bank, -lim.bank_limit_rad, lim.bank_limit_rad)
         if bank_sat == bank or (bank > bank_sat) != (e_i > 0.0):
             self._i_turn = _clip(self._i_turn + g.turn_i_rad_per_rad * e_i * dt_s, -0.2, 0.2)
+        return Demands(bank_sat, pitch_sat, thr_sat, w_c, climb_c)
+
+    def inner(self, dt_s: float, s: AirframeSample, d: Demands) -> Surfaces:
+        """The inner loops over ``dt_s`` (the FDM period): the bank demand slewed, bank →
+        aileron (PID), pitch → elevator (PID), sideslip and yaw rate → rudder.  The JSBSim
+        system ``uavform_autopilot.xml`` is the same law evaluated inside the FDM."""
+        g, lim = self.gains, self.limits
+        # --- pitch → elevator (PID; elevator −1 = nose up)
+        e_pitch = d.pitch_rad - s.pitch_rad
+        elev = self._trim[2] - (
+            g.pitch_p_per_rad * e_pitch
+            - g.pitch_rate_d_per_rad_s * s.pitch_rate_rad_s
+            + self._i_pitch
+        )
+        elevator = _clip(elev, -1.0, 1.0)
+        if elevator == elev:
+            self._i_pitch = _clip(self._i_pitch + g.pitch_i_per_rad_s * e_pitch * dt_s, -0.5, 0.5)
+        # --- the bank demand slews at most bank_slew_rad_s
         slew = lim.bank_slew_rad_s * dt_s
         prev = s.roll_rad if self._bank is None else self._bank
-        bank_sat = _clip(bank_sat, prev - slew, prev + slew)
-        self._bank = bank_sat
+        bank = _clip(d.bank_rad, prev - slew, prev + slew)
+        self._bank = bank
         # --- bank → aileron (PID, roll-rate damping)
-        e_phi = bank_sat - s.roll_rad
+        e_phi = bank - s.roll_rad
         ail = g.bank_p_per_rad * e_phi + self._i_bank - g.roll_rate_d_per_rad_s * s.roll_rate_rad_s
         aileron = _clip(ail, -1.0, 1.0)
         # the bank integrator trims small errors only (not the transient of a reversal)
         if abs(e_phi) < 0.1 and (aileron == ail or (ail > aileron) != (e_phi > 0.0)):
             self._i_bank = _clip(self._i_bank + g.bank_i_per_rad_s * e_phi * dt_s, -0.3, 0.3)
         # --- sideslip → rudder (β > 0: nose left of the airflow, rudder −: yaw right)
-        r_ref = w_c * math.cos(s.roll_rad)
+        r_ref = d.turn_rate_rad_s * math.cos(s.roll_rad)
         rud = g.yaw_damper_per_rad_s * (s.yaw_rate_rad_s - r_ref) - (
             g.sideslip_p_per_rad * s.sideslip_rad + self._i_slip
         )
@@ -295,4 +318,4 @@ class HoldAutopilotLaw:
         if rudder == rud:
             self._i_slip = _clip(self._i_slip + g.sideslip_i_per_rad_s * s.sideslip_rad * dt_s,
                                  -0.5, 0.5)  # fmt: skip
-        return Surfaces(aileron, elevator, rudder, thr_sat, bank_sat, pitch_c, climb_c)
+        return Surfaces(aileron, elevator, rudder, d.throttle, bank, d.pitch_rad, d.climb_mps)

@@ -11,18 +11,24 @@ more than the FDM step; tests check both agree to < 1 mm).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import math
 import os
+import shutil
 import sys
+import tempfile
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import Enum
+from pathlib import Path
 
 import jsbsim
 import pymap3d
 
-from sim.jsbsim.autopilot import AirframeSample, Surfaces
+from sim.jsbsim.autopilot import AirframeSample, AutopilotGains, Demands, Surfaces
 from uavform.errors import InvalidValueError
 from uavform.types import GeoPoint, require_finite
 
@@ -128,6 +134,52 @@ def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
             (n * (1.0 - _WGS84_E2) + alt) * s)  # fmt: skip
 
 
+#: the inner loops of our autopilot as a JSBSim system (HoldAutopilotLaw.inner in XML)
+AUTOPILOT_SYSTEM = Path(__file__).with_name("uavform_autopilot.xml")
+
+
+@functools.cache
+def _aircraft_root_with_autopilot(aircraft: str) -> str:
+    """A private aircraft directory (this process's, removed at exit) holding a copy of the
+    bundled model with :data:`AUTOPILOT_SYSTEM` loaded before the model's own systems, so
+    that its surface commands reach the model's control laws in the same FDM step."""
+    src = Path(jsbsim.get_default_root_dir()) / "aircraft" / aircraft
+    root = tempfile.mkdtemp(prefix="uavform-jsbsim-")
+    atexit.register(shutil.rmtree, root, True)
+    dst = Path(root) / aircraft
+    shutil.copytree(src, dst)
+    shutil.copyfile(AUTOPILOT_SYSTEM, dst / AUTOPILOT_SYSTEM.name)
+    tree = ET.parse(src / f"{aircraft}.xml")
+    top = tree.getroot()
+    first = next(
+        (i for i, el in enumerate(top) if el.tag in ("system", "flight_control", "autopilot")),
+        len(top),
+    )
+    top.insert(first, ET.Element("system", file=AUTOPILOT_SYSTEM.name))
+    tree.write(dst / f"{aircraft}.xml", encoding="utf-8", xml_declaration=True)
+    return root
+
+
+#: the inner-loop gains, as the system's properties
+_GAIN_PROPERTIES = {
+    "bank_p_per_rad": "uavform/gain/bank-p",
+    "bank_i_per_rad_s": "uavform/gain/bank-i",
+    "roll_rate_d_per_rad_s": "uavform/gain/roll-rate-d",
+    "pitch_p_per_rad": "uavform/gain/pitch-p",
+    "pitch_i_per_rad_s": "uavform/gain/pitch-i",
+    "pitch_rate_d_per_rad_s": "uavform/gain/pitch-rate-d",
+    "sideslip_p_per_rad": "uavform/gain/sideslip-p",
+    "sideslip_i_per_rad_s": "uavform/gain/sideslip-i",
+    "yaw_damper_per_rad_s": "uavform/gain/yaw-damper",
+}
+_DEMANDS = (
+    "uavform/bank-demand-rad",
+    "uavform/pitch-demand-rad",
+    "fcs/throttle-cmd-norm",
+    "uavform/turn-rate-demand-rad_sec",
+)
+
+
 @dataclass(frozen=True, slots=True)
 class Trim:
     """The trimmed flight condition the autopilot starts from."""
@@ -166,9 +218,21 @@ _COMMANDS = {
 
 
 class JsbsimAircraft:
-    """A JSBSim FDM at ``dt_s`` about ``home``; ``initialise`` places and trims it."""
+    """A JSBSim FDM at ``dt_s`` about ``home``; ``initialise`` places and trims it.
 
-    def __init__(self, aircraft: str, dt_s: float, home: GeoPoint, wind: Wind = CALM) -> None:
+    With ``inner_loops`` the model carries our autopilot's inner loops as a JSBSim system
+    (:data:`AUTOPILOT_SYSTEM`, evaluated in C++ at every FDM step): after :meth:`engage`,
+    :meth:`demand` sets what they fly (bank, pitch, throttle, turn rate) and the surfaces
+    are theirs; without, :meth:`command` sets the surfaces."""
+
+    def __init__(
+        self,
+        aircraft: str,
+        dt_s: float,
+        home: GeoPoint,
+        wind: Wind = CALM,
+        inner_loops: bool = False,
+    ) -> None:
         if aircraft not in available_aircraft():
             raise InvalidValueError(
                 "aircraft",
@@ -181,21 +245,28 @@ class JsbsimAircraft:
         self.dt_s = dt_s
         self.home = home
         self.wind = wind
+        self.inner_loops = inner_loops
         self._geo = _Geodesy(home)
         with _native_stdout_to_stderr():
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)
             fdm.disable_output()
+            # before the load: system components take their time step when they are built
+            fdm.set_dt(dt_s)
+            if inner_loops:
+                fdm.set_aircraft_path(_aircraft_root_with_autopilot(aircraft))
             loaded = fdm.load_model(aircraft)
         if not loaded:
             raise InvalidValueError("aircraft", aircraft, "a model JSBSim can load")
-        fdm.set_dt(dt_s)
         self.fdm = fdm
         pm = fdm.get_property_manager()
         self._n = {k: pm.get_node(v, False) for k, v in _SAMPLE.items()}
         self._c = {k: pm.get_node(v, False) for k, v in _COMMANDS.items()}
         self._read = tuple(self._n[k].get_double_value for k in _SAMPLE)
         self._set = tuple(self._c[k].set_double_value for k in _COMMANDS)
+        self._get = tuple(self._c[k].get_double_value for k in _COMMANDS)
+        if inner_loops:
+            self._demand = tuple(pm.get_node(p, False).set_double_value for p in _DEMANDS)
         self._run = fdm.run
         self.trim: Trim | None = None
 
@@ -254,6 +325,32 @@ class JsbsimAircraft:
         self.command(Surfaces(f["fcs/aileron-cmd-norm"], self.trim.elevator,
                               f["fcs/rudder-cmd-norm"], self.trim.throttle))  # fmt: skip
         return self.trim
+
+    def engage(self, gains: AutopilotGains, bank_slew_rad_s: float) -> None:
+        """Hand the surfaces to the inner-loop system (after :meth:`initialise`): its gains,
+        the trimmed elevator, integrators at zero."""
+        if not self.inner_loops or self.trim is None:
+            raise InvalidValueError("inner_loops", self.inner_loops, "true, after initialise()")
+        f = self.fdm
+        for name, prop in _GAIN_PROPERTIES.items():
+            f[prop] = getattr(gains, name)
+        f["uavform/gain/bank-slew-rad_sec"] = bank_slew_rad_s
+        f["uavform/elevator-trim-norm"] = self.trim.elevator
+        for axis in ("roll", "pitch", "yaw"):
+            f[f"uavform/{axis}/integrator/initial-integrator-value"] = 0.0
+        f["uavform/engaged"] = 1.0
+
+    def demand(self, d: Demands) -> None:
+        """What the inner-loop system flies from the next FDM step on."""
+        b, p, t, w = self._demand
+        b(d.bank_rad)
+        p(d.pitch_rad)
+        t(d.throttle)
+        w(d.turn_rate_rad_s)
+
+    def surfaces(self) -> tuple[float, float, float, float]:
+        """(aileron, elevator, rudder, throttle) commanded now."""
+        return tuple([g() for g in self._get])  # type: ignore[return-value]
 
     def command(self, s: Surfaces) -> None:
         a, e, r, t = self._set

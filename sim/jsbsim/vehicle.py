@@ -1,15 +1,21 @@
 """A JSBSim aircraft under our holding-mode autopilot, as a
 :class:`~uavform.autopilot.HoldingAutopilot` advanced in lockstep.
 
-Each control period the vehicle runs ``fdm_steps`` FDM steps; the autopilot law
-(:mod:`sim.jsbsim.autopilot`) runs at every FDM step.  What it reports is ground
-referenced, like a GNSS-aided autopilot: ``speed_mps`` is the ground speed, ``heading_rad``
-the course over ground, ``turn_rate_rad_s`` the course rate (averaged over the control
-period); V̇ and ω̇ are differenced over the last control period.  In still air course =
-heading and ground speed = true airspeed.  By default the autopilot holds *ground speed*
-and *course rate* (``ground_referenced``), the quantities of (4.2)-(4.3), so a formation
-flies the same in a steady wind; air referenced, it holds airspeed and heading rate (as
-ArduPlane does) and the controllers see the wind as a disturbance.
+Each control period the vehicle runs ``fdm_steps`` FDM steps.  The autopilot law
+(:mod:`sim.jsbsim.autopilot`) runs in two rates: its outer loops (altitude, climb rate →
+pitch, throttle, turn rate → bank) once per control period, its inner loops (bank slew,
+bank → aileron, pitch → elevator, rudder) at every FDM step — by default inside JSBSim, as
+the system ``uavform_autopilot.xml`` (``inner_loops = "jsbsim"``: no Python per FDM step),
+or in Python (``inner_loops = "python"``, :meth:`HoldAutopilotLaw.inner`, the reference).
+
+What it reports is ground referenced, like a GNSS-aided autopilot: ``speed_mps`` is the
+ground speed, ``heading_rad`` the course over ground, ``turn_rate_rad_s`` the course rate
+(averaged over the control period); V̇ and ω̇ are differenced over the last control period.
+In still air course = heading and ground speed = true airspeed. By default the autopilot
+holds *ground speed* and *course rate* (``ground_referenced``), the quantities of
+(4.2)-(4.3), so a formation flies the same in a steady wind; air referenced, it holds
+airspeed and heading rate (as ArduPlane does) and the controllers see the wind as a
+disturbance.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 from sim.jsbsim.aircraft import AircraftDefaults, defaults_for
-from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw, Surfaces
+from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw
 from sim.jsbsim.fdm import CALM, FT_M, JsbsimAircraft, Wind
 from sim.vehicle import InitialState
 from uavform.autopilot import AutopilotMode
@@ -36,6 +42,7 @@ from uavform.types import (
 #: the home of a lockstep JSBSim run when the scenario names none (the SITL's default)
 DEFAULT_HOME = GeoPoint(-35.363262, 149.165237, 584.0)
 MIN_FDM_RATE_HZ = 100.0
+INNER_LOOPS = ("jsbsim", "python")
 
 
 @dataclass(frozen=True)
@@ -51,9 +58,14 @@ class JsbsimSettings:
     #: hold ground speed and course rate (GNSS), as the model (4.2)-(4.3) means them, so a
     #: formation is flown the same in wind; false: airspeed and heading rate (ArduPlane)
     ground_referenced: bool = True
+    #: where the inner loops run at the FDM rate: "jsbsim" (the FDM's own system
+    #: components, C++) or "python" (HoldAutopilotLaw.inner: the same law, slower)
+    inner_loops: str = "jsbsim"
 
     def __post_init__(self) -> None:
         defaults_for(self.aircraft)  # an aircraft with autopilot defaults
+        if self.inner_loops not in INNER_LOOPS:
+            raise InvalidValueError("inner_loops", self.inner_loops, " or ".join(INNER_LOOPS))
         if not (math.isfinite(self.min_fdm_rate_hz) and 100.0 <= self.min_fdm_rate_hz <= 2000.0):
             raise InvalidValueError("min_fdm_rate_hz", self.min_fdm_rate_hz, "within [100, 2000]")
 
@@ -102,10 +114,15 @@ class JsbsimVehicle:
         self.steps = fdm_steps(dt_s, settings.min_fdm_rate_hz)
         self.fdm_dt_s = dt_s / self.steps
         self.home = home
-        self.air = JsbsimAircraft(settings.aircraft, self.fdm_dt_s, home, settings.wind)
+        self.air = JsbsimAircraft(
+            settings.aircraft, self.fdm_dt_s, home, settings.wind,
+            inner_loops=settings.inner_loops == "jsbsim",
+        )  # fmt: skip
         self.trim = self.air.initialise(
             initial.north_m, initial.east_m, initial.alt_m, initial.heading_rad, initial.speed_mps
         )
+        if self.air.inner_loops:
+            self.air.engage(gains, self.airframe_limits.bank_slew_rad_s)
         self.law = HoldAutopilotLaw(
             gains, self.airframe_limits, self.trim.throttle, self.trim.pitch_rad,
             self.trim.elevator, settings.ground_referenced,
@@ -116,9 +133,7 @@ class JsbsimVehicle:
         self.t_s = t0_s
         self._cmd = HoldCommand(initial.speed_mps, 0.0, initial.alt_m)
         self.last_saturation = NO_SATURATION
-        self.surfaces = Surfaces(0.0, self.trim.elevator, 0.0, self.trim.throttle)
         self._raw = self.air.raw()
-        self._course_rate = 0.0
         self._reported_rate = 0.0
         self._prev = (initial.speed_mps, 0.0)  # (V, ω) at the previous control instant
         self._state: VehicleState | None = None
@@ -169,27 +184,29 @@ class JsbsimVehicle:
             )
         st = self.latest_state()
         self._prev = (st.speed_mps, st.turn_rate_rad_s)
-        air, law, cmd, h = self.air, self.law, self._cmd, self.home.alt_amsl_m
-        dt = self.fdm_dt_s
+        air, law = self.air, self.law
         raw = self._raw
-        ground = self.settings.ground_referenced
-        rate = self._course_rate
-        course = course0 = math.atan2(raw[2], raw[1])
-        for _ in range(self.steps):
-            s = air.airframe_sample(raw, h, rate if ground else None)
-            surf = law.step(dt, s, cmd)
-            air.command(surf)
-            air.run()
-            raw = air.raw()
-            # course rate over the last FDM step (GNSS velocity)
-            c1 = math.atan2(raw[2], raw[1])
-            rate = wrap_pi(c1 - course) / dt
-            course = c1
-        self.surfaces = surf
-        self._raw = raw
-        self._course_rate = rate
-        # reported: the course rate averaged over the control period (GNSS-like, smoother)
-        self._reported_rate = wrap_pi(course - course0) / self.dt_s
+        # the outer loops, once per control period (ground referenced: the course rate of
+        # the last period, what the vehicle reports)
+        rate = self._reported_rate if self.settings.ground_referenced else None
+        s = air.airframe_sample(raw, self.home.alt_amsl_m, rate)
+        demands = law.outer(self.dt_s, s, self._cmd)
+        course0 = math.atan2(raw[2], raw[1])
+        if air.inner_loops:  # the inner loops are JSBSim's: no Python per FDM step
+            air.demand(demands)
+            run = air.run
+            for _ in range(self.steps):
+                run()
+        else:
+            h, dt = self.home.alt_amsl_m, self.fdm_dt_s
+            for _ in range(self.steps):
+                surf = law.inner(dt, air.airframe_sample(raw, h), demands)
+                air.command(surf)
+                air.run()
+                raw = air.raw()
+        raw = self._raw = air.raw()
+        # reported: the course rate over the control period (GNSS-like)
+        self._reported_rate = wrap_pi(math.atan2(raw[2], raw[1]) - course0) / self.dt_s
         self._k += 1
         self.t_s = self._t0_s + self._k * self.dt_s
         self._state = None
@@ -199,9 +216,10 @@ class JsbsimVehicle:
     def airframe_sample(self) -> tuple[float, ...]:
         """(alt_m, roll_rad, pitch_rad, airspeed_mps, throttle, aileron, elevator, rudder)
         now: what a flight log of the airframe records."""
-        r, su = self._raw, self.surfaces
+        r = self._raw
+        ail, elev, rud, thr = self.air.surfaces()
         alt = r[6] * FT_M - self.home.alt_amsl_m
-        return (alt, r[8], r[9], r[0] * FT_M, su.throttle, su.aileron, su.elevator, su.rudder)
+        return (alt, r[8], r[9], r[0] * FT_M, thr, ail, elev, rud)
 
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in radians, for plots and telemetry."""

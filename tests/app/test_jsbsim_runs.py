@@ -16,24 +16,29 @@ pytestmark = pytest.mark.jsbsim
 CFG = config.resolve("jsbsim/j3cub_c2_turns")
 
 
-#: (config, final |e_l| m, final |e_η| rad, |e_l| after 100 s, |e_η| after 100 s): bounds
-#: set with margin over the measured (C1 0.00 m / 0.0002 rad final, 9.0 m / 0.010 rad worst;
-#: C2 0.00 m / 0.0002, 0.8 m / 0.010; C3 2.1 m / 0.046, 3.1 m / 0.064 — docs/jsbsim.md)
+#: (config, final |e_l| m, final |e_η| rad, from t_s on: max |e_l| m, max |e_η| rad): bounds
+#: set with margin over the measured (docs/jsbsim.md).  C1 and C2 from 120 s: their
+#: acquisition (the follower climbs 100 m at full power and cannot accelerate meanwhile)
+#: ends at 95-115 s depending on details — a 1 m change of the follower's start moves C2's
+#: max |e_l| after 100 s between 0.8 and 24 m, on the autopilot before and after its inner
+#: loops moved into JSBSim alike — whereas from 120 s on the runs agree (C1 0.6-2.9 m /
+#: 0.010-0.041 rad, C2 0.8-1.4 m / 0.010-0.012 rad over starts ±1-2 m); C3 from 100 s
+#: (3.1-3.7 m / 0.064-0.076 rad), final C1/C2 0.00 m / 0.0002 rad, C3 2.2 m / 0.046 rad
 FORMATIONS = [
-    ("jsbsim/j3cub_c1_turns", 0.5, 0.005, 15.0, 0.03),
-    ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 2.5, 0.025),
-    ("jsbsim/j3cub_c3_turns", 4.0, 0.08, 8.0, 0.12),
+    ("jsbsim/j3cub_c1_turns", 0.5, 0.005, 120.0, 6.0, 0.06),
+    ("jsbsim/j3cub_c2_turns", 0.5, 0.005, 120.0, 2.5, 0.025),
+    ("jsbsim/j3cub_c3_turns", 4.0, 0.08, 100.0, 8.0, 0.12),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("name", "fl", "fb", "ml", "mb"), FORMATIONS, ids=[f[0] for f in FORMATIONS]
+    ("name", "fl", "fb", "t_s", "ml", "mb"), FORMATIONS, ids=[f[0] for f in FORMATIONS]
 )
-def test_formation_on_jsbsim(tmp_path, name, fl, fb, ml, mb):
+def test_formation_on_jsbsim(tmp_path, name, fl, fb, t_s, ml, mb):
     """§4.4's controllers on two J3Cubs (scaled turns, shaped leader, governor, dead-time
     compensation: docs/jsbsim.md): the follower acquires the slot, holds it through the
-    three turns and ends in it; its commands stay within its limits."""
+    turns after its acquisition and ends in it; its commands stay within its limits."""
     out = tmp_path / "run"
     cfg = str(config.resolve(name))
     assert main(["simulate", cfg, "--out", str(out), "--quiet", "--no-plots"]) == 0
@@ -42,7 +47,7 @@ def test_formation_on_jsbsim(tmp_path, name, fl, fb, ml, mb):
     assert abs(wing["final_bearing_error_rad"]) < fb
     with (out / "log.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["vehicle"] == "wing"]
-    late = [r for r in rows if float(r["t_s"]) > 100.0]
+    late = [r for r in rows if float(r["t_s"]) > t_s]
     assert max(abs(float(r["range_error_m"])) for r in late) < ml
     assert max(abs(float(r["bearing_error_rad"])) for r in late) < mb
     assert all(20.0 <= float(r["cmd_speed_mps"]) <= 35.0 for r in rows)

@@ -100,6 +100,24 @@ def test_saturated_commands_never_stall_never_overbank_bounded_height_loss():
     assert veh.command.speed_mps == 20.0  # the hold limits clipped the 10 m/s demand
 
 
+def test_inner_loops_in_jsbsim_fly_as_the_python_law():
+    """The inner loops as JSBSim system components (the default) and as
+    HoldAutopilotLaw.inner in Python fly the same steps, a max-rate reversal included
+    (measured: 0.02 m/s, 0.002 rad/s, 0.01 m, 0.23° apart; they differ by one FDM step of
+    latency: the FDM's system runs after its state update, Python before the next one)."""
+    plan = [
+        (0.0, HoldCommand(25.0, 0.0, 300.0)),
+        (5.0, HoldCommand(28.0, 0.1, 300.0)),
+        (25.0, HoldCommand(24.0, -0.5, 310.0)),
+    ]
+    _, fdm = _fly(plan, 45.0)
+    _, py = _fly(plan, 45.0, settings=JsbsimSettings(inner_loops="python"))
+    assert np.abs(fdm[:, 1] - py[:, 1]).max() < 0.1  # speed
+    assert np.abs(fdm[:, 2] - py[:, 2]).max() < 0.01  # turn rate
+    assert np.abs(fdm[:, 3] - py[:, 3]).max() < 0.2  # altitude
+    assert np.abs(fdm[:, 4] - py[:, 4]).max() < math.radians(1.0)  # bank
+
+
 def test_reported_state_is_kinematically_consistent():
     """Position differences match V·[cos ψ, sin ψ] and heading differences match ω: the
     state the controllers see obeys (4.2)."""
@@ -226,6 +244,9 @@ def test_unknown_aircraft_and_bad_settings_name_the_field():
     with pytest.raises(InvalidValueError) as err:
         JsbsimSettings(min_fdm_rate_hz=50.0)
     assert err.value.field == "min_fdm_rate_hz"
+    with pytest.raises(InvalidValueError) as err:
+        JsbsimSettings(inner_loops="c++")
+    assert err.value.field == "inner_loops"
     with pytest.raises(InvalidValueError):
         AirframeLimits(bank_limit_rad=math.radians(80.0))
     with pytest.raises(InvalidValueError):
