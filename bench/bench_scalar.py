@@ -1,0 +1,136 @@
+"""Benchmark of the scalar reference path, piece by piece (rerunnable; issue 11 item 4).
+
+    python bench/bench_scalar.py [--n N] [--runs R]
+
+Prints the median time per call of C1, C2, C3 ``step()`` on a realistic state, of the hold
+mapping, of one full agent tick (``FollowerAgent.update`` + ``record``), of one vehicle
+advance + state, and the wall time and real-time factor of one lockstep run of thesis
+§4.4.2 (``ch4_c2_turns``: 200 s at 100 Hz, 2 vehicles).  Each per-call figure is the
+median over ``--repeats`` batches of ``--n`` calls (``time.perf_counter_ns``), with the best
+batch in brackets (what a loaded machine lets through).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import statistics
+import time
+from collections.abc import Callable
+
+from sim.vehicle import InitialState, SimVehicle
+from uavform.app import config
+from uavform.app.agent import FollowerAgent, PlanBoard
+from uavform.app.runner import run
+from uavform.controllers.feedback_linearization import FeedbackLinearizationController
+from uavform.controllers.robust import RobustController
+from uavform.controllers.sliding_mode import SlidingModeController
+from uavform.hold import HoldMapper, HoldMappingSettings
+from uavform.models import HoldingParams
+from uavform.types import FormationSetpoint, VehicleKind, VehicleLimits, VehicleState
+
+SCENARIO = "thesis/ch4_c2_turns"
+# mid-manoeuvre states of §4.4.2 (follower behind and to the side of a turning leader)
+OWN = VehicleState(1.0, 150.0, 20.0, 900.0, math.pi, 20.0, 0.01, 0.0)
+LEADER = VehicleState(1.0, 0.0, 0.0, 1000.0, math.pi - 0.1, 17.5, 0.1, 0.0, 0.2, 0.01)
+SP = FormationSetpoint(100.0, 5 * math.pi / 4)
+
+
+def per_call_ns(fn: Callable[[], object], n: int, repeats: int) -> tuple[float, float]:
+    """(median, best) over ``repeats`` batches of the time per call of ``fn``, in ns."""
+    fn()
+    batches = []
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter_ns()
+            for _ in range(n):
+                fn()
+            batches.append((time.perf_counter_ns() - t0) / n)
+    finally:
+        gc.enable()
+    return statistics.median(batches), min(batches)
+
+
+def bench_controllers(n: int, repeats: int) -> dict[str, tuple[float, float]]:
+    out = {}
+    for ctrl in (FeedbackLinearizationController(), SlidingModeController(), RobustController()):
+        lead = LEADER.pose() if ctrl.name == "C3" else LEADER
+        mem = ctrl.step(0.99, OWN, lead, SP, ctrl.reset()).memory
+        step = ctrl.step
+        out[f"{ctrl.name} step()"] = per_call_ns(
+            lambda step=step, lead=lead, mem=mem: step(1.0, OWN, lead, SP, mem), n, repeats
+        )
+    return out
+
+
+def bench_hold(n: int, repeats: int) -> dict[str, tuple[float, float]]:
+    hold = HoldMapper(VehicleLimits(), 0.01, HoldMappingSettings(tau_speed_s=1.0, tau_turn_s=0.5))
+    mem = hold.reset(OWN)
+    out = SlidingModeController().step(1.0, OWN, LEADER, SP, None).output
+    return {"hold map()": per_call_ns(lambda: hold.map(out, OWN, 1000.0, mem), n, repeats)}
+
+
+def bench_agent(n: int, repeats: int) -> dict[str, tuple[float, float]]:
+    scenario = config.load(config.resolve(SCENARIO))
+    spec = scenario.followers[0]
+    agent = FollowerAgent(spec, scenario.dt_s, scenario.vehicle(spec.follower).limits, OWN)
+    board = PlanBoard({})
+    sp = spec.setpoint
+
+    def tick() -> None:
+        agent.update(1.0, OWN, LEADER, sp, board)
+        agent.record(1.0, OWN, LEADER, sp, 0.01, False)
+
+    return {"agent tick (update + record)": per_call_ns(tick, n, repeats)}
+
+
+def bench_vehicle(n: int, repeats: int) -> dict[str, tuple[float, float]]:
+    veh = SimVehicle(
+        VehicleKind.FIXED_WING,
+        InitialState(150.0, 20.0, 900.0, math.pi, 20.0),
+        VehicleLimits(),
+        HoldingParams(),
+        0.01,
+    )
+
+    def tick() -> None:
+        veh.advance()
+        veh.latest_state()
+
+    return {"vehicle advance + latest_state": per_call_ns(tick, n, repeats)}
+
+
+def bench_run(runs: int) -> tuple[int, float, float, float]:
+    """(steps, simulated s, median wall s, best wall s) of the §4.4.2 lockstep run."""
+    scenario = config.load(config.resolve(SCENARIO))
+    walls = []
+    for _ in range(runs):
+        t0 = time.perf_counter_ns()
+        result = run(scenario)
+        walls.append((time.perf_counter_ns() - t0) * 1e-9)
+    return result.steps, scenario.duration_s, statistics.median(walls), min(walls)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=20000, help="calls per batch")
+    ap.add_argument("--repeats", type=int, default=7, help="batches per figure")
+    ap.add_argument("--runs", type=int, default=5, help="§4.4.2 runs (median wall time)")
+    args = ap.parse_args()
+    figures: dict[str, tuple[float, float]] = {}
+    for bench in (bench_controllers, bench_hold, bench_agent, bench_vehicle):
+        figures.update(bench(args.n, args.repeats))
+    for name, (median, best) in figures.items():
+        print(f"{name:34s} median {median / 1000:6.2f} us  [best {best / 1000:6.2f}]")
+    steps, sim_s, wall, best = bench_run(args.runs)
+    print(
+        f"{SCENARIO} ({sim_s:.0f} s at 100 Hz, {steps} steps, 2 vehicles): median wall "
+        f"{wall:.3f} s over {args.runs} runs = {sim_s / wall:.0f}x real time, "
+        f"{wall / steps * 1e6:.1f} us per tick  [best {best:.3f} s = {sim_s / best:.0f}x]"
+    )
+
+
+if __name__ == "__main__":
+    main()
