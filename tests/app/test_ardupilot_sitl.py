@@ -4,6 +4,7 @@ UAVFORM_ARDUPILOT_DEFAULTS) — a formation flown on them."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -115,6 +116,8 @@ def test_the_process_is_stopped_and_its_directory_removed(tmp_path):
 
 
 HAVE_BUILD = bool(os.environ.get(ENV_BIN)) and bool(os.environ.get(ENV_DEFAULTS))
+#: real ArduPlane SITL's figures count from here (after the acquisition)
+METRICS_FROM_S = 80.0
 
 
 @pytest.mark.ardupilot
@@ -124,13 +127,23 @@ HAVE_BUILD = bool(os.environ.get(ENV_BIN)) and bool(os.environ.get(ENV_DEFAULTS)
                                   "flight/arduplane_c3_turns"])  # fmt: skip
 def test_acceptance_flight_on_real_arduplane_sitl(tmp_path, name):
     """Both planes real ArduPlane SITL (plane.parm defaults), brought up from the ground in
-    parallel; the figures of the run are reported in the note (docs/flight.md)."""
+    parallel; the figures count from 80 s (the parallel take-offs start the follower ≈ 150 m
+    from its slot) and are reported in docs/flight.md.  A real-time run: a loaded machine
+    distorts it (the summary's missed ticks say so)."""
     out = tmp_path / "run"
     args = ["simulate", str(config.resolve(name)), "--via", "mavlink", "--speedup", "4",
+            "--set", f"scenario.metrics_from_s={METRICS_FROM_S}",
             "--out", str(out), "--quiet", "--no-plots"]  # fmt: skip
     for s in _with_ardupilot():
         args += ["--set", s]
     assert main(args) == 0
-    wing = json.loads((out / "summary.json").read_text())["followers"]["wing"]
+    summary = json.loads((out / "summary.json").read_text())
+    wing = summary["followers"]["wing"]
+    assert wing["metrics_from_s"] == METRICS_FROM_S
     assert wing["rms_range_error_m"] <= 3.0 and wing["max_abs_range_error_m"] <= 10.0
     assert wing["rms_bearing_error_rad"] <= 0.03
+    with (out / "log.csv").open() as f:
+        w = [float(r["cmd_turn_rate_rad_s"]) for r in csv.DictReader(f)
+             if r["vehicle"] == "wing" and float(r["t_s"]) >= METRICS_FROM_S]  # fmt: skip
+    # no limit cycle: the turn command sits at its limit on < 5 % of the ticks
+    assert sum(abs(x) >= 0.3 - 1e-9 for x in w) < 0.05 * len(w)
