@@ -65,6 +65,17 @@ class AutopilotGains:
     climb_throttle_ff_per_mps: float = 0.03
     # extra pitch per unit of (1/cos φ − 1): the lift a banked turn needs
     turn_pitch_ff_rad: float = 0.1
+    #: below the lowest hold speed the climb demand is at most −this × the shortfall, and
+    #: the pitch at most the trimmed pitch − the other × the shortfall (air referenced: a
+    #: downdraught the aircraft cannot outclimb does not hold its nose up)
+    stall_descent_per_s: float = 0.5
+    stall_pitch_rad_per_mps: float = 0.05
+    #: speed priority: while the throttle is saturated (full with the speed short of its
+    #: target, idle with it over) and the speed error exceeds the deadband, the climb demand
+    #: moves by this much per m/s of the excess — the pitch trades height for speed (gusts,
+    #: updraughts and downdraughts the throttle cannot answer; 0: height first)
+    speed_priority_per_s: float = 4.0
+    speed_priority_deadband_mps: float = 3.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -182,6 +193,7 @@ class HoldAutopilotLaw:
         "_i_slip",
         "_i_speed",
         "_i_turn",
+        "_thr_at",
         "_trim",
         "gains",
         "ground_referenced",
@@ -213,6 +225,7 @@ class HoldAutopilotLaw:
         self._i_climb = pitch  # the pitch of level flight at trim
         self._i_speed = thr
         self._alt_ref = alt_m
+        self._thr_at = 0  # +1 / −1: the throttle was at full / idle at the last update
         self._bank: float | None = None
 
     @property
@@ -249,17 +262,28 @@ class HoldAutopilotLaw:
         ref_rate = step / dt_s
         climb_c = _clip(g.alt_p_per_s * (self._alt_ref - s.alt_m) + ref_rate,
                         -lim.max_sink_rate_mps, lim.max_climb_rate_mps)  # fmt: skip
-        # stall protection: below the (unbanked) speed floor, trade height for speed
+        # speed priority while the throttle cannot close the speed error
+        excess = abs(v_c - v) - g.speed_priority_deadband_mps
+        if self._thr_at and (v_c - v) * self._thr_at > 0.0 and excess > 0.0:
+            climb_c = _clip(climb_c - g.speed_priority_per_s * excess * self._thr_at,
+                            -lim.max_sink_rate_mps, lim.max_climb_rate_mps)  # fmt: skip
+        # stall protection: below the (unbanked) speed floor, trade height for speed, past
+        # the sink limit if need be (a downdraught the aircraft cannot outclimb)
         if v < lim.min_airspeed_mps:
-            climb_c = min(climb_c, -0.5 * (lim.min_airspeed_mps - v))
+            climb_c = min(climb_c, -g.stall_descent_per_s * (lim.min_airspeed_mps - v))
         # --- climb rate → pitch (PI), lift compensation in a bank
         e_climb = climb_c - s.climb_rate_mps
         gamma_c = math.asin(_clip(climb_c / v, -0.5, 0.5))
         lift_ff = g.turn_pitch_ff_rad * (1.0 / cos_phi - 1.0)
         pitch_c = gamma_c + self._i_climb + g.climb_p_rad_per_mps * e_climb + lift_ff
-        pitch_sat = _clip(pitch_c, lim.min_pitch_rad, lim.max_pitch_rad)
+        pitch_hi = lim.max_pitch_rad
+        if v < lim.min_airspeed_mps:
+            shortfall = lim.min_airspeed_mps - v
+            pitch_hi = min(pitch_hi, self._trim[1] - g.stall_pitch_rad_per_mps * shortfall)
+        pitch_sat = _clip(pitch_c, lim.min_pitch_rad, pitch_hi)
         if pitch_sat == pitch_c or (pitch_c > pitch_sat) != (e_climb > 0.0):
-            self._i_climb += g.climb_i_rad_per_m * e_climb * dt_s
+            self._i_climb = _clip(self._i_climb + g.climb_i_rad_per_m * e_climb * dt_s,
+                                  lim.min_pitch_rad, lim.max_pitch_rad)  # fmt: skip
         # --- throttle on the specific total-energy rate error (TECS-like): the speed error
         # plus the climb-rate deficit weighted g/V, so a sinking aircraft adds power even
         # when it is at or above its speed target (PI + climb feed-forward)
@@ -268,6 +292,7 @@ class HoldAutopilotLaw:
         thr_sat = _clip(thr, lim.min_throttle, lim.max_throttle)
         if thr_sat == thr or (thr > thr_sat) != (e_v > 0.0):
             self._i_speed += g.speed_i_per_m * e_v * dt_s
+        self._thr_at = 1 if thr > lim.max_throttle else -1 if thr < lim.min_throttle else 0
         # --- turn rate → bank (coordinated-turn feed-forward + PI)
         # (ground referenced: the course rate, whose coordinated-turn bank is atan(χ̇·V_g/g))
         w_max = GRAVITY_MPS2 * math.tan(lim.bank_limit_rad) / v_g

@@ -4,8 +4,9 @@ bank demand itself (ArduPlane's ``nav_roll_cd``, :mod:`sim.sitl.firmware.plane`)
 
 :class:`BankHoldLaw` is :class:`~sim.jsbsim.autopilot.HoldAutopilotLaw` unchanged — the
 same gains, limits and laws for the speed, altitude, bank and coordination loops — with
-its turn-rate trim (the PI on the heading-rate error) switched off and the coordinated-turn
-rate of the bank command as its turn-rate command: for ω_c = g·tan φ_c / V the law's
+its turn-rate trim (the PI on the heading-rate error) and its speed priority switched off
+(the firmware's TECS forms the speed and height demands) and the coordinated-turn rate of
+the bank command as its turn-rate command: for ω_c = g·tan φ_c / V the law's
 coordinated-turn feed-forward atan(ω_c·V/g) *is* φ_c, so the bank loop (PID on bank, 25°/s
 slew, bank limit) flies φ_c and the rudder coordinates the turn at ω_c·cos φ.  Clipping
 φ_c to the bank limit is the law's own turn-rate clip (g·tan φ_max / V).
@@ -40,10 +41,12 @@ class BankHoldLaw:
         trim_pitch_rad: float,
         trim_elevator: float,
     ) -> None:
-        no_turn_trim = replace(gains, turn_p_rad_per_rad_s=0.0, turn_i_rad_per_rad=0.0)
-        self.law = HoldAutopilotLaw(
-            no_turn_trim, limits, trim_throttle, trim_pitch_rad, trim_elevator
+        # no turn-rate trim; and no speed priority: the firmware emulation's TECS forms the
+        # EAS and altitude demands (ArduPlane's energy manager), this law flies them
+        inner = replace(
+            gains, turn_p_rad_per_rad_s=0.0, turn_i_rad_per_rad=0.0, speed_priority_per_s=0.0
         )
+        self.law = HoldAutopilotLaw(inner, limits, trim_throttle, trim_pitch_rad, trim_elevator)
 
     @property
     def limits(self) -> AirframeLimits:

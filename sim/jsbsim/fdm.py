@@ -310,7 +310,9 @@ class JsbsimAircraft:
         f["atmosphere/wind-down-fps"] = w.down_mps / FT_M
         if w.turbulence is not Turbulence.NONE:
             speed, index = _TURBULENCE[w.turbulence]
-            f["simulation/randomseed"] = w.seed
+            # JSBSim's generator (a linear congruential engine) takes seed 0 as 1: shifted
+            # by one, seeds 0 and 1 (a leader and its follower) fly different gusts
+            f["simulation/randomseed"] = w.seed % (2**31 - 1) + 1
             f["atmosphere/turb-type"] = 3  # MIL-F-8785C Dryden
             f["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = speed / FT_M
             f["atmosphere/turbulence/milspec/severity"] = index

@@ -193,6 +193,29 @@ def test_steady_wind_ground_speed_or_airspeed_held(ground):
     assert abs(wrap_pi(s.heading_rad - math.pi / 2)) < 0.02
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_light_turbulence_keeps_the_stall_margin(seed):
+    """Light Dryden turbulence at 1000 m (gusts 1.2-2.2 m/s σ; up- and downdraughts of
+    3-5 m/s for tens of seconds, more than the Cub climbs or sinks at its limits): the
+    bounded climb integrator, the speed priority and the underspeed pitch cap trade
+    height for speed, so the airspeed stays above the stall (measured ≥ 19.6 / 18.7 m/s for
+    seeds 0 / 1; before them, the climb integrator winding up in a downdraught and the
+    height held first, 17.5 / 16.9 m/s: the stall is 17) and the ground speed within
+    ± 2.5 m/s σ (before: ± 3.5 / 2.6)."""
+    lim = VehicleLimits(20.0, 35.0, 0.2, 1.5, 3.0)
+    w = Wind(turbulence=Turbulence.LIGHT, seed=seed)
+    veh = JsbsimVehicle(InitialState(0, 0, 1000, 0.0, 25), lim, JsbsimSettings(wind=w), DT)
+    air, gs = [], []
+    while veh.t_s < 200.0:
+        veh.send(HoldCommand(25.0, 0.0, 1000.0))
+        veh.advance()
+        if veh.t_s > 20.0:
+            air.append(veh.airframe_sample()[3])
+            gs.append(veh.latest_state().speed_mps)
+    assert min(air) > 18.0
+    assert np.std(gs) < 2.8
+
+
 def test_turbulence_is_reproducible_from_its_seed():
     def run(seed):
         w = Wind(turbulence=Turbulence.MODERATE, seed=seed)
@@ -202,7 +225,9 @@ def test_turbulence_is_reproducible_from_its_seed():
             veh.advance()
         return veh.latest_state()
 
-    a, b, c = run(1), run(1), run(2)
+    # seeds 0 and 1 too (JSBSim's generator takes 0 as 1: a leader and its follower, seeds
+    # n and n + 1, flew the same gusts)
+    a, b, c = run(0), run(0), run(1)
     assert a == b
     assert (a.north_m, a.east_m, a.alt_m) != (c.north_m, c.east_m, c.alt_m)
 
