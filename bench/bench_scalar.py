@@ -1,6 +1,6 @@
 """Benchmark of the scalar reference path, piece by piece (rerunnable; issue 11 item 4).
 
-    python bench/bench_scalar.py [--n N] [--runs R]
+    python bench/bench_scalar.py [--n N] [--repeats K] [--runs R]
 
 Prints the median time per call of C1, C2, C3 ``step()`` on a realistic state, of the hold
 mapping, of one full agent tick (``FollowerAgent.update`` + ``record``), of one vehicle
