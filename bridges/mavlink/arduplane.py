@@ -58,8 +58,10 @@ So the adapter reports
     ψ  = χ, the course over the ground of GLOBAL_POSITION_INT's velocity (≥ 5 m/s), moved
          on by ω̂ to the state's time;
     ω̂  = k g tan φ / V_g + c, the coordinated-turn rate of the measured bank (V_g the
-         ground speed), plus c: the mean of χ̇ − k g tan φ / V_g low-passed over
-         ``trim_tau_s`` (so a wrong k or wind leaves no steady error);
+         ground speed), plus c: the mean of χ̇ − k g tan φ / V_g (φ interpolated to each
+         velocity sample's time) low-passed over ``trim_tau_s`` while the roll has been
+         still for 1.5 s (so a wrong k or wind leaves no steady error, and the path's own
+         transient after a bank change does not enter it);
     ω̇  = the first-order filtered difference of ω̂ (``rate_filter_tau_s`` of the telemetry).
 
 Measured through it at constant commands: ω̂ sd 0.0004 rad/s (ATTITUDE's ψ̇: 0.006), the
@@ -148,19 +150,30 @@ class PathEstimator:
         self.rate_tau_s = rate_filter_tau_s
         self.reset()
 
+    #: the trim learns only when the roll has been still (|p| below this) for QUIET_S: the
+    #: path's own transient after a bank change (the yaw mode) is not a gain error
+    QUIET_ROLL_RATE_RAD_S = 0.05
+    QUIET_S = 1.5
+
     def reset(self) -> None:
         self.roll: float | None = None
+        self._rolls: tuple[tuple[float, float], ...] = ()  # the last two (t, φ)
         self.yaw: float | None = None  # ATTITUDE's yaw (the heading controller's angle)
         self.vel: tuple[float, float, float] | None = None  # (t, vn, ve)
         self.course: tuple[float, float, float] | None = None  # (t, χ, ω_b at t)
         self.trim = 0.0  # c
+        self._moving_at: float | None = None  # the last time the roll moved
         self._rate: tuple[float, float, float] | None = None  # (t, ω̂, ω̇)
 
     def ingest(self, msg) -> None:
         kind = msg.get_type()
         if kind == "ATTITUDE":
             if math.isfinite(msg.roll) and math.isfinite(msg.yaw):
+                t = msg.time_boot_ms * 1e-3
                 self.roll, self.yaw = float(msg.roll), float(msg.yaw)
+                self._rolls = (*self._rolls[-1:], (t, self.roll))
+                if not abs(msg.rollspeed) < self.QUIET_ROLL_RATE_RAD_S:
+                    self._moving_at = t
         elif kind == "GLOBAL_POSITION_INT":
             t = msg.time_boot_ms * 1e-3
             if self.vel is not None and t < self.vel[0] - 1.0:  # rebooted
@@ -171,23 +184,31 @@ class PathEstimator:
     def _ground_speed(self) -> float:
         return 0.0 if self.vel is None else math.hypot(self.vel[1], self.vel[2])
 
-    def bank_rate(self) -> float | None:
-        """k g tan φ / V_g (None before a bank and a velocity above the threshold)."""
+    def bank_rate(self, t: float | None = None) -> float | None:
+        """k g tan φ / V_g, with φ the last roll or (``t``) the roll interpolated to t
+        (None before a bank and a velocity above the threshold)."""
         vg = self._ground_speed()
         if self.roll is None or vg < self.turn.course_min_speed_mps:
             return None
-        phi = min(max(self.roll, -1.4), 1.4)
+        phi = self.roll
+        if t is not None and len(self._rolls) == 2:
+            (t0, r0), (t1, r1) = self._rolls
+            if t1 > t0:  # a position sample between (or just after) two attitude samples
+                a = min(max((t - t0) / (t1 - t0), 0.0), 1.5)
+                phi = r0 + a * (r1 - r0)
+        phi = min(max(phi, -1.4), 1.4)
         return self.turn.turn_gain * GRAVITY_MPS2 * math.tan(phi) / vg
 
     def _new_course(self, t: float) -> None:
-        wb = self.bank_rate()
+        wb = self.bank_rate(t)
         if wb is None:
             self.course = None
             return
         assert self.vel is not None
         chi = math.atan2(self.vel[2], self.vel[1])
         prev = self.course
-        if prev is not None and t > prev[0]:
+        quiet = self._moving_at is None or t - self._moving_at >= self.QUIET_S
+        if prev is not None and t > prev[0] and quiet:
             dt = t - prev[0]
             measured = wrap_pi(chi - prev[1]) / dt - 0.5 * (wb + prev[2])
             self.trim += (measured - self.trim) * min(1.0, dt / self.turn.trim_tau_s)

@@ -36,7 +36,23 @@ class PlantParams:
     dead_time_s: float = 0.23
     roll_freq_hz: float = 0.8
     roll_damping: float = 0.48
+    #: the roll rate the roll loop reaches at most (RLL2SRV_RMAX 90°/s caps its demand;
+    #: measured on ArduPlane SITL: 0.85 rad/s on a 15° step, 1.16-1.45 rad/s on 28°)
+    roll_rate_max_rad_s: float = 1.3
     turn_gain: float = 0.75
+    #: the nose's skid off the course, β = χ − ψ (ATTITUDE's yaw is ψ): steady
+    #: ``skid_per_turn_rate_s`` · ω, a yaw mode (``yaw_freq_hz``, ``yaw_damping``) driven by
+    #: the roll rate (``adverse_yaw_s`` · p, the nose first swings out of the turn), and a
+    #: side force turning the path by ``side_force_per_s`` · (β_ss − β) (measured on
+    #: ArduPlane SITL, plane.parm, 20 m/s: β = +0.027 rad at 0.093 rad/s; after a 15° roll-in
+    #: β dips to −0.017, rings to +0.043 at 0.9 s, the course rate overshoots by 40 %; this
+    #: model: −0.014, +0.042, 55 %).
+    #: Zero ``skid_per_turn_rate_s``, ``adverse_yaw_s``: a nose on the course.
+    skid_per_turn_rate_s: float = 0.28
+    adverse_yaw_s: float = 0.03
+    yaw_freq_hz: float = 1.1
+    yaw_damping: float = 0.4
+    side_force_per_s: float = 1.6
     speed_rate_up_mps2: float = 1.2
     speed_rate_down_mps2: float = 0.8
     speed_lag_s: float = 0.5
@@ -64,14 +80,25 @@ class PlantParams:
             "rtl_alt_m",
             "launch_accel_mps2",
             "turn_gain",
+            "roll_rate_max_rad_s",
+            "yaw_freq_hz",
         ):
             if not getattr(self, name) > 0.0:
                 raise InvalidValueError(name, getattr(self, name), "> 0")
-        for name in ("dead_time_s", "speed_lag_s", "takeoff_dist_m"):
+        for name in (
+            "dead_time_s",
+            "speed_lag_s",
+            "takeoff_dist_m",
+            "skid_per_turn_rate_s",
+            "adverse_yaw_s",
+            "side_force_per_s",
+        ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
         if not 0.0 < self.roll_damping < 1.0:
             raise InvalidValueError("roll_damping", self.roll_damping, "within (0, 1)")
+        if not 0.0 < self.yaw_damping < 1.0:
+            raise InvalidValueError("yaw_damping", self.yaw_damping, "within (0, 1)")
         if not self.roll_limit_rad < math.radians(80.0):
             raise InvalidValueError("roll_limit_rad", self.roll_limit_rad, "< 80° (1.396 rad)")
 
@@ -85,6 +112,9 @@ class PlantParams:
             speed_rate_down_mps2=1e6,
             speed_lag_s=0.0,
             eas2tas=1.0,
+            skid_per_turn_rate_s=0.0,
+            adverse_yaw_s=0.0,
+            side_force_per_s=0.0,
         )
 
 

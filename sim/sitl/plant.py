@@ -9,7 +9,11 @@ what happens after that, in two flavours:
   ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode
   φ̈ = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
   demand is rate-limited (+1.2 / −0.8 m/s², TECS), then followed with a short lag, and
-  V_tas = EAS2TAS · EAS.
+  V_tas = EAS2TAS · EAS.  As on ArduPlane SITL the roll rate is capped
+  (``roll_rate_max_rad_s``) and the airframe does not turn coordinated: the nose skids off
+  the course by β (steady ∝ ω; a ~1 Hz yaw mode the roll rate excites), and β's transient
+  turns the path too — ``heading_rad`` is the course, the nose ψ = heading − β is what
+  ATTITUDE reports (sim/sitl/config.py PlantParams).
 * **ideal** (``realistic=False``): the holding-mode model (4.3): ω̇ = (g·tan φ_d / V − ω)/τ_ω,
   V̇ = (V_c − V)/τ_v, with the bank angle reported as atan(V·ω/g).
 
@@ -54,6 +58,8 @@ class PlaneState:
     roll_delay: tuple[float, ...] = ()
     speed_rate_mps2: float = 0.0
     turn_accel_rad_s2: float = 0.0
+    skid_rad: float = 0.0  # β = χ − ψ: the nose (ATTITUDE's yaw) is heading_rad − β
+    skid_rate_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -92,6 +98,8 @@ class PlaneAirframe:
         "_roll_phi",
         "_speed_q",
         "_turn_q",
+        "_yaw_g",
+        "_yaw_phi",
         "dt_s",
         "limits",
         "params",
@@ -122,6 +130,12 @@ class PlaneAirframe:
         phi, gam = _zoh(a, np.array([0.0, wn * wn]), dt_s)
         self._roll_phi = tuple(map(tuple, phi.tolist()))
         self._roll_g = tuple(gam.tolist())
+        zy = plant.yaw_damping
+        wy = 2.0 * math.pi * plant.yaw_freq_hz / math.sqrt(1.0 - zy * zy)
+        ay = np.array([[0.0, 1.0], [-wy * wy, -2.0 * zy * wy]])
+        phi_y, gam_y = _zoh(ay, np.array([0.0, wy * wy]), dt_s)
+        self._yaw_phi = tuple(map(tuple, phi_y.tolist()))
+        self._yaw_g = tuple(gam_y.tolist())
         lag = plant.speed_lag_s if realistic else params.tau_speed_s
         self._speed_q = math.exp(-dt_s / lag) if lag > 0.0 else 0.0
         self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
@@ -181,9 +195,23 @@ class PlaneAirframe:
             g0, g1 = self._roll_g
             roll = p00 * s.roll_rad + p01 * s.roll_rate_rad_s + g0 * applied
             roll_rate = p10 * s.roll_rad + p11 * s.roll_rate_rad_s + g1 * applied
-            w = p.turn_gain * GRAVITY_MPS2 * math.tan(roll) / v_tas
+            cap = p.roll_rate_max_rad_s
+            if abs(roll_rate) > cap:  # the roll loop's rate limit
+                roll_rate = math.copysign(cap, roll_rate)
+                roll = s.roll_rad + 0.5 * (s.roll_rate_rad_s + roll_rate) * dt
+            w_bank = p.turn_gain * GRAVITY_MPS2 * math.tan(roll) / v_tas
+            # the nose's skid: a yaw mode driven toward κω − a·p; its transient side force
+            # turns the path
+            skid_ss = p.skid_per_turn_rate_s * w_bank
+            (y00, y01), (y10, y11) = self._yaw_phi
+            h0, h1 = self._yaw_g
+            u = skid_ss - p.adverse_yaw_s * roll_rate
+            skid = y00 * s.skid_rad + y01 * s.skid_rate_rad_s + h0 * u
+            skid_rate = y10 * s.skid_rad + y11 * s.skid_rate_rad_s + h1 * u
+            w = w_bank + p.side_force_per_s * (skid_ss - skid)
         else:
             delay = ()
+            skid = skid_rate = 0.0
             w_cmd = GRAVITY_MPS2 * math.tan(roll_cmd) / v_tas
             w = w_cmd + (s.turn_rate_rad_s - w_cmd) * self._turn_q
             roll = math.atan(v_tas * w / GRAVITY_MPS2)
@@ -219,6 +247,8 @@ class PlaneAirframe:
             delay,
             (eas - s.eas_mps) * self._eas2tas / dt,
             (w - s.turn_rate_rad_s) / dt,
+            skid,
+            skid_rate,
         )
 
     def ground_speed_mps(self, s: PlaneState) -> float:

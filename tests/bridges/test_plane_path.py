@@ -14,7 +14,7 @@ from uavform.types import VehicleState, wrap_pi
 K = 0.75
 
 
-def _fly(est: PathEstimator, seconds: float, v: float, phi: float, gain: float, skid: float):
+def _fly(est: PathEstimator, seconds: float, v: float, phi: float, gain: float, skid: float, p=0.0):
     """25 Hz ATTITUDE + GLOBAL_POSITION_INT of a plane whose course turns at
     gain · K g tan φ / v, its nose ``skid`` rad off the course and its yaw rate carrying a
     1 Hz, 0.03 rad/s yaw mode; returns [(decoded heading, course, refined state)]."""
@@ -26,7 +26,7 @@ def _fly(est: PathEstimator, seconds: float, v: float, phi: float, gain: float, 
         wiggle = 0.03 * math.sin(2 * math.pi * t)
         yaw = wrap_pi(chi - skid + wiggle / (2 * math.pi))
         ms = round(t * 1000) + 1000
-        att = mav.MAVLink_attitude_message(ms, phi, 0.0, yaw, 0.0, 0.0, w_true + wiggle)
+        att = mav.MAVLink_attitude_message(ms, phi, 0.0, yaw, p, 0.0, w_true + wiggle)
         gpi = mav.MAVLink_global_position_int_message(
             ms, 1, 1, 0, 0, round(100 * v * math.cos(chi)), round(100 * v * math.sin(chi)), 0, 0
         )
@@ -48,6 +48,13 @@ def test_course_and_bank_rate_replace_yaw_and_its_wiggle(gain):
     assert all(abs(s.turn_rate_rad_s - w_true) < 2e-3 for s in late)
     assert max(abs(s.turn_accel_rad_s2) for s in late) < 5e-3
     assert all(s.speed_mps == 21.0 for s in late)  # the rest is as decoded
+
+
+def test_the_trim_learns_only_while_the_roll_is_still():
+    # the path's transient after a bank change is not a gain error
+    est = PathEstimator(PlaneTurnHold(turn_gain=K), rate_filter_tau_s=0.2)
+    _fly(est, 10.0, 21.0, math.radians(15.0), 0.9, skid=0.0, p=0.2)
+    assert est.trim == 0.0
 
 
 def test_slow_or_unknown_keeps_the_decoded_state():

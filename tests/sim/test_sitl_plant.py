@@ -132,3 +132,39 @@ def test_demand_validation() -> None:
         PlaneDemand(float("nan"), 20.0, 100.0)
     with pytest.raises(ValueError, match="roll_damping"):
         PlantParams(roll_damping=1.0)
+
+
+def test_the_nose_skids_and_the_path_rings_as_on_arduplane_sitl() -> None:
+    """PlantParams' yaw mode against the step measured on ArduPlane SITL (15° roll-in at
+    20 m/s): β = χ − ψ dips (adverse yaw) then rings above its steady κω, the course rate
+    overshoots the bank's k g tan φ / V; a straight, level plane has no skid."""
+    af = _realistic()
+    p = af.plant
+    s0 = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    phi = math.radians(15.2)
+    s, traj = _run(af, s0, PlaneDemand(phi, 20.0, 100.0), 6.0)
+    beta = np.array([x.skid_rad for x in traj])
+    w = np.array([x.turn_rate_rad_s for x in traj])
+    w_bank = p.turn_gain * GRAVITY_MPS2 * math.tan(s.roll_rad) / (1.07 * 20.0)
+    assert -0.02 < beta.min() < -0.01  # the nose first swings out of the turn
+    assert beta.max() == pytest.approx(0.043, abs=0.006)  # measured +0.043
+    assert s.skid_rad == pytest.approx(p.skid_per_turn_rate_s * w_bank, rel=0.02)
+    assert 1.3 < w.max() / w_bank < 1.7  # measured 1.4-1.5
+    assert s.turn_rate_rad_s == pytest.approx(w_bank, rel=1e-3)  # steady: the bank's rate
+    level, _ = _run(af, s0, PlaneDemand(0.0, 20.0, 100.0), 1.0)
+    assert level.skid_rad == 0.0 and level.heading_rad == 0.0
+    # the ideal plant's nose is on the course
+    ideal = PlaneAirframe(PlantParams.ideal(), HoldingParams(), LIM, DT, realistic=False)
+    s, _ = _run(ideal, ideal.initial(0, 0, 100, 0, 20), PlaneDemand(phi, 20.0, 100.0), 2.0)
+    assert s.skid_rad == 0.0
+
+
+def test_roll_rate_is_capped() -> None:
+    # a 60° bank reversal: the 2nd-order mode alone would roll at ~3.6 rad/s
+    af = _realistic()
+    s0 = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    s, _ = _run(af, s0, PlaneDemand(math.radians(30.0), 20.0, 100.0), 4.0)
+    _, traj = _run(af, s, PlaneDemand(math.radians(-30.0), 20.0, 100.0), 5.0)
+    rates = [abs(x.roll_rate_rad_s) for x in traj]
+    assert max(rates) == pytest.approx(af.plant.roll_rate_max_rad_s)
+    assert traj[-1].roll_rad == pytest.approx(math.radians(-30.0), abs=0.01)

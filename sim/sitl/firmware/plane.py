@@ -132,6 +132,7 @@ class PlaneEmulator(Emulator):
             self.s = replace(
                 self.s, alt_m=0.0, alt_ref_m=0.0, climb_rate_mps=0.0, eas_mps=0.0,
                 eas_demand_mps=0.0, roll_rad=0.0, roll_rate_rad_s=0.0, turn_rate_rad_s=0.0,
+                skid_rad=0.0, skid_rate_rad_s=0.0,
             )  # fmt: skip
 
     # -- commands ----------------------------------------------------------------------
@@ -284,7 +285,9 @@ class PlaneEmulator(Emulator):
             roll = self._fresh(self.forced_roll)
             if roll is None and self.g_heading is not None:
                 bank = min(math.atan(self.g_heading_accel / GRAVITY_MPS2), p.roll_limit_rad)
-                roll = self._heading_roll(wrap_pi(self.g_heading - s.heading_rad), bank)
+                # ArduPlane compares the target with the AHRS yaw: the nose, not the course
+                nose = s.heading_rad - s.skid_rad
+                roll = self._heading_roll(wrap_pi(self.g_heading - nose), bank)
             if roll is None:
                 roll = self._loiter_roll()
             return PlaneDemand(roll, eas, alt)
@@ -330,11 +333,11 @@ class PlaneEmulator(Emulator):
             return measured
         v = max(self.airframe.ground_speed_mps(s), 1.0)
         pitch = math.asin(max(-1.0, min(1.0, s.climb_rate_mps / v))) if self.flying else 0.0
-        w = s.turn_rate_rad_s
+        w = s.turn_rate_rad_s - s.skid_rate_rad_s  # the nose's rate ψ̇ = χ̇ − β̇
         return (
             s.roll_rad,
             pitch,
-            s.heading_rad,
+            wrap_pi(s.heading_rad - s.skid_rad),
             s.roll_rate_rad_s,
             w * math.sin(s.roll_rad),
             w * math.cos(s.roll_rad),
