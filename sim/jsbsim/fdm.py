@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import functools
 import math
 import os
 import shutil
@@ -138,14 +137,20 @@ def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
 AUTOPILOT_SYSTEM = Path(__file__).with_name("uavform_autopilot.xml")
 
 
-@functools.cache
+_AUGMENTED: dict[str, str] = {}  # aircraft → this process's private aircraft directory
+
+
 def _aircraft_root_with_autopilot(aircraft: str) -> str:
-    """A private aircraft directory (this process's, removed at exit) holding a copy of the
-    bundled model with :data:`AUTOPILOT_SYSTEM` loaded before the model's own systems, so
-    that its surface commands reach the model's control laws in the same FDM step."""
+    """A private aircraft directory (this process's, removed at its exit) holding a copy of
+    the bundled model with :data:`AUTOPILOT_SYSTEM` loaded before the model's own systems,
+    so that its surface commands reach the model's control laws in the same FDM step."""
+    root = _AUGMENTED.get(aircraft)
+    if root is not None and os.path.isfile(os.path.join(root, aircraft, f"{aircraft}.xml")):
+        return root
     src = Path(jsbsim.get_default_root_dir()) / "aircraft" / aircraft
     root = tempfile.mkdtemp(prefix="uavform-jsbsim-")
-    atexit.register(shutil.rmtree, root, True)
+    owner = os.getpid()  # a forked child inherits the handler: only the creator removes it
+    atexit.register(lambda: os.getpid() == owner and shutil.rmtree(root, True))
     dst = Path(root) / aircraft
     shutil.copytree(src, dst)
     shutil.copyfile(AUTOPILOT_SYSTEM, dst / AUTOPILOT_SYSTEM.name)
@@ -157,6 +162,7 @@ def _aircraft_root_with_autopilot(aircraft: str) -> str:
     )
     top.insert(first, ET.Element("system", file=AUTOPILOT_SYSTEM.name))
     tree.write(dst / f"{aircraft}.xml", encoding="utf-8", xml_declaration=True)
+    _AUGMENTED[aircraft] = root
     return root
 
 

@@ -4,6 +4,7 @@ bad input.  Every figure is on vehicle time (lockstep), never wall time."""
 from __future__ import annotations
 
 import math
+import shutil
 
 import numpy as np
 import pymap3d
@@ -17,6 +18,7 @@ from sim.jsbsim import (
     TrimError,
     Turbulence,
     Wind,
+    fdm,
     fdm_steps,
 )
 from sim.jsbsim.fdm import _Geodesy
@@ -110,12 +112,24 @@ def test_inner_loops_in_jsbsim_fly_as_the_python_law():
         (5.0, HoldCommand(28.0, 0.1, 300.0)),
         (25.0, HoldCommand(24.0, -0.5, 310.0)),
     ]
-    _, fdm = _fly(plan, 45.0)
+    _, cpp = _fly(plan, 45.0)
     _, py = _fly(plan, 45.0, settings=JsbsimSettings(inner_loops="python"))
-    assert np.abs(fdm[:, 1] - py[:, 1]).max() < 0.1  # speed
-    assert np.abs(fdm[:, 2] - py[:, 2]).max() < 0.01  # turn rate
-    assert np.abs(fdm[:, 3] - py[:, 3]).max() < 0.2  # altitude
-    assert np.abs(fdm[:, 4] - py[:, 4]).max() < math.radians(1.0)  # bank
+    assert np.abs(cpp[:, 1] - py[:, 1]).max() < 0.1  # speed
+    assert np.abs(cpp[:, 2] - py[:, 2]).max() < 0.01  # turn rate
+    assert np.abs(cpp[:, 3] - py[:, 3]).max() < 0.2  # altitude
+    assert np.abs(cpp[:, 4] - py[:, 4]).max() < math.radians(1.0)  # bank
+
+
+def test_private_aircraft_copy_is_made_again_when_gone():
+    """The aircraft copy carrying the inner-loop system lives in this process's temp
+    directory; removed (a temp cleaner, a forked child's exit), the next vehicle makes it
+    again instead of failing to load."""
+    root = fdm._aircraft_root_with_autopilot("J3Cub")
+    shutil.rmtree(root)
+    veh = JsbsimVehicle(InitialState(0, 0, 300, 0, 25), LIM, JsbsimSettings(), DT)
+    veh.send(HoldCommand(25.0, 0.0, 300.0))
+    veh.advance()
+    assert fdm._aircraft_root_with_autopilot("J3Cub") != root
 
 
 def test_reported_state_is_kinematically_consistent():
