@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pymap3d
@@ -13,6 +14,7 @@ import pytest
 from sim.jsbsim import (
     DEFAULT_HOME,
     AirframeLimits,
+    AutopilotGains,
     JsbsimSettings,
     JsbsimVehicle,
     TrimError,
@@ -118,6 +120,21 @@ def test_inner_loops_in_jsbsim_fly_as_the_python_law():
     assert np.abs(cpp[:, 2] - py[:, 2]).max() < 0.01  # turn rate
     assert np.abs(cpp[:, 3] - py[:, 3]).max() < 0.2  # altitude
     assert np.abs(cpp[:, 4] - py[:, 4]).max() < math.radians(1.0)  # bank
+
+
+def test_inner_loop_gains_and_slew_reach_the_jsbsim_system():
+    """A vehicle's own gains and bank slew are what the FDM's system flies with; the system
+    runs only once engaged (after the trim)."""
+    gains = replace(AutopilotGains(), bank_p_per_rad=2.5, yaw_damper_per_rad_s=0.7)
+    limits = AirframeLimits(bank_slew_rad_s=math.radians(15.0))
+    veh = JsbsimVehicle(
+        InitialState(0, 0, 300, 0, 25), LIM, JsbsimSettings(gains=gains, limits=limits), DT
+    )
+    f = veh.air.fdm
+    assert f["uavform/engaged"] == 1.0
+    assert f["uavform/gain/bank-p"] == 2.5 and f["uavform/gain/yaw-damper"] == 0.7
+    assert f["uavform/gain/bank-slew-rad_sec"] == pytest.approx(math.radians(15.0))
+    assert f["uavform/elevator-trim-norm"] == pytest.approx(veh.trim.elevator)
 
 
 def test_private_aircraft_copy_is_made_again_when_gone():
