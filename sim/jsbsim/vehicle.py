@@ -177,7 +177,8 @@ class JsbsimVehicle:
 
     # -- lockstep -----------------------------------------------------------------
     def advance(self) -> None:
-        """Advance one control period: ``steps`` FDM steps, the autopilot at each."""
+        """Advance one control period: the outer loops once, then ``steps`` FDM steps (the
+        inner loops at each, in JSBSim or in Python)."""
         if self._crashed:
             raise InvalidValueError(
                 "vehicle", self.settings.aircraft, "an aircraft that has not hit the ground"
