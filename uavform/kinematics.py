@@ -21,12 +21,14 @@ def relative_polar(
 ) -> tuple[float, float, float]:
     """(l, η, γ) of a follower at (north, east, ψ_k) about its leader (4.7)-(4.8): l the
     range, η ∈ [0, 2π) the bearing from the leader's heading to the follower, and
-    γ = ψ_j + η − ψ_k ∈ (−π, π]."""
+    γ = ψ_j + η − ψ_k ∈ (−π, π].  l is √(Δn² + Δe²), not ``math.hypot``: hypot's rounding
+    differs between Python versions and C libraries, and the batch kernel (uavform.batch)
+    must round it exactly as this does (formation distances cannot overflow)."""
     dn = leader_north_m - north_m
     de = leader_east_m - east_m
     eta = wrap_2pi(math.pi + math.atan2(de, dn) - leader_heading_rad)
     gamma = wrap_pi(leader_heading_rad + eta - heading_rad)
-    return math.hypot(dn, de), eta, gamma
+    return math.sqrt(dn * dn + de * de), eta, gamma
 
 
 def formation_rates(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -97,6 +98,15 @@ def altitude_transition(
     return tuple(rows[0]), tuple(rows[1])
 
 
+class StepCoefficients(NamedTuple):
+    """:class:`HoldingStep`'s constants: the quadrature nodes (w·h, s, a(s), b(s)), the lags
+    (a, b, c) at s = δT, and the altitude transition's two rows (None: no altitude lag)."""
+
+    nodes: tuple[tuple[float, float, float, float], ...]
+    end: tuple[float, float, float]
+    altitude: tuple[tuple[float, ...], tuple[float, ...]] | None
+
+
 class HoldingStep:
     """Exact-in-the-linear-channels discrete step of (4.2)-(4.3) over ``dt_s``.
 
@@ -135,6 +145,10 @@ class HoldingStep:
         self._nodes = tuple(nodes)
         self._end = lags(dt_s)
         self._alt = altitude_transition(params, dt_s)
+
+    def coefficients(self) -> StepCoefficients:
+        """The precomputed constants of :meth:`step` (the batch kernel steps with them)."""
+        return StepCoefficients(self._nodes, self._end, self._alt)
 
     def step(
         self,
