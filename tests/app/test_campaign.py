@@ -125,7 +125,7 @@ def test_interrupted_campaign_keeps_the_finished_runs(tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-m", "uavform.app.cli", "campaign", "thesis/ch4_c2_turns",
          "--runs", "200", *VARY, "--set", "scenario.duration_s=60", "--workers", "1",
-         "--out", str(out), "--no-plots"],
+         "--engine", "scalar", "--out", str(out), "--no-plots"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -305,7 +305,8 @@ def test_terminated_dask_campaign_keeps_the_finished_runs_and_no_process(tmp_pat
     p = subprocess.Popen(
         [sys.executable, "-m", "uavform.app.cli", "campaign", "thesis/ch4_c2_turns",
          "--runs", "200", *VARY, "--set", "scenario.duration_s=60", "--workers", "2",
-         "--executor", "dask", "--chunk", "2", "--out", str(out), "--no-plots"],
+         "--executor", "dask", "--chunk", "2", "--engine", "scalar", "--out", str(out),
+         "--no-plots"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "UAVFORM_TEST_TAG": tag},
     )  # fmt: skip
@@ -330,3 +331,46 @@ def test_terminated_dask_campaign_keeps_the_finished_runs_and_no_process(tmp_pat
     while (left := _tagged(tag)) and time.monotonic() < deadline:
         psutil.wait_procs(left, timeout=0.5)
     assert not left, [c.cmdline() for c in left]
+
+
+def test_batch_engine_gives_the_scalar_runners_metrics(reference, tmp_path):
+    """The default engine ran the reference through the batch kernel; the scalar runner
+    gives the same table (the kernel reproduces it to the bit on this machine)."""
+    _campaign(tmp_path / "s", "--workers", "1", "--engine", "scalar")
+    ref = json.loads((reference / "summary.json").read_text())
+    scalar = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert ref["runs_by_engine"] == {"batch": 6} and scalar["runs_by_engine"] == {"scalar": 6}
+    a, b = _rows(reference), _rows(tmp_path / "s")
+    assert [r["run"] for r in a] == [r["run"] for r in b]
+    for ra, rb in zip(a, b, strict=True):
+        for key, value in ra.items():
+            if value in ("", "True", "False") or (not value[:1].isdigit() and value[:1] != "-"):
+                assert value == rb[key], key
+            else:
+                assert float(value) == pytest.approx(float(rb[key]), rel=1e-9, abs=1e-12), key
+
+
+def test_runs_the_kernel_does_not_cover_take_the_scalar_runner(tmp_path, capsys):
+    # a successor (supervised leader loss) is not in the kernel
+    args = ["campaign", "fleet/uav_vee3", "--runs", "2", "--set", "scenario.duration_s=10",
+            "--vary", "vehicles.right.autopilot.tau_turn_s=uniform(0.4,0.6)", "--quiet",
+            "--no-plots", "--workers", "1"]  # fmt: skip
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["runs_by_engine"] == {"scalar": 2}
+    capsys.readouterr()
+    assert main([*args, "--engine", "batch", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "--engine" in err and "successor" in err and not (tmp_path / "b").exists()
+
+
+def test_a_draw_outside_a_fields_range_is_bad_input_naming_the_run(tmp_path, capsys):
+    # a dead time below half the 0.05 s period is refused by the config: uniform(0, 0.5)
+    # reaches there — found before any run, naming the field, the run and what it drew
+    out = tmp_path / "x"
+    rc = main(["campaign", "thesis/ch4_c2_turns", "--runs", "40", *BASE, "--out", str(out),
+               "--vary", "formation.wing.controller.hold.dead_time_s=uniform(0,0.5)"])  # fmt: skip
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "formation.wing.controller.hold.dead_time_s" in err and "run " in err
+    assert "half the controller period" in err and not out.exists()

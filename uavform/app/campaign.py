@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,8 +30,12 @@ from typing import Any
 import numpy as np
 
 from uavform.errors import InvalidValueError
+from uavform.scenario import Scenario
 
 DISTRIBUTIONS = "uniform(a,b), normal(mu,sigma), choice(x,y,...), grid(a,b,n)"
+#: how runs are computed (run_chunk): the batch kernel where it covers a run, always the
+#: scalar runner, or the batch kernel only
+ENGINES = ("auto", "scalar", "batch")
 #: points of each run's error time series kept for the envelope plot
 ENVELOPE_POINTS = 200
 _DIST_RE = re.compile(r"^\s*(uniform|normal|choice|grid)\s*\((.*)\)\s*$")
@@ -124,11 +129,20 @@ def _override(path: str, value: Any) -> str:
 
 
 def run_metrics(config_path: str, base: Sequence[str], values: Mapping[str, Any]) -> dict[str, Any]:
-    """One run (a worker): its per-follower metrics and error time series."""
+    """One run on the scalar runner: its per-follower metrics and error time series."""
+    return scalar_metrics(_load_run(config_path, base, values))
+
+
+def _load_run(config_path: str, base: Sequence[str], values: Mapping[str, Any]) -> Scenario:
     from uavform.app import config
+
+    return config.load(config_path, [*base, *(_override(k, v) for k, v in values.items())])
+
+
+def scalar_metrics(scenario: Scenario) -> dict[str, Any]:
+    """A scenario's per-follower metrics and error time series, on the scalar runner."""
     from uavform.app.runner import run
 
-    scenario = config.load(config_path, [*base, *(_override(k, v) for k, v in values.items())])
     result = run(scenario)
     out: dict[str, Any] = {}
     t_half = 0.5 * scenario.duration_s
@@ -152,25 +166,76 @@ def run_metrics(config_path: str, base: Sequence[str], values: Mapping[str, Any]
             "failed": summary.settle_time_s is None,
             "series_t_s": t[::stride].tolist(),
             "series_abs_range_error_m": np.abs(el[::stride]).tolist(),
+            "engine": "scalar",
         }
     return out
 
 
 def run_chunk(
-    config_path: str, base: Sequence[str], items: Sequence[tuple[int, dict[str, Any]]]
+    config_path: str,
+    base: Sequence[str],
+    items: Sequence[tuple[int, dict[str, Any]]],
+    engine: str = "auto",
 ) -> list[tuple[int, dict[str, Any], dict[str, Any]]]:
     """A chunk of runs (what an executor is given): (run, values, metrics) for each
-    (run, values) of ``items``."""
-    return [(i, values, run_metrics(config_path, base, values)) for i, values in items]
+    (run, values) of ``items``.  ``engine``: ``auto`` runs what the batch kernel covers
+    through it (uavform.batch, one batch per structure) and the rest on the scalar runner;
+    ``scalar`` runs everything on the scalar runner; ``batch`` refuses what the kernel does
+    not cover (:class:`~uavform.batch.pack.NotBatchable`)."""
+    scenarios = [_load_run(config_path, base, values) for _, values in items]
+    metrics: dict[int, dict[str, Any]] = {}
+    rest: list[int] = list(range(len(items)))
+    if engine != "scalar":
+        from uavform.batch.engine import group_batches, run_batch
+        from uavform.batch.pack import NotBatchable
+
+        groups, scalar = group_batches(scenarios)
+        if engine == "batch" and scalar:
+            raise NotBatchable(f"run {items[scalar[0][0]][0]}: {scalar[0][1]}")
+        for group in groups:
+            result = run_batch([scenarios[j] for j in group])
+            for k, j in enumerate(group):
+                metrics[j] = result.campaign_metrics(k)
+                for m in metrics[j].values():
+                    m["engine"] = "batch"
+        rest = [j for j, _ in scalar]
+    for j in rest:
+        metrics[j] = scalar_metrics(scenarios[j])
+    return [(i, values, metrics[j]) for j, (i, values) in enumerate(items)]
 
 
-def check_campaign(config_path: str, base: Sequence[str], varies: Sequence[Vary]) -> None:
-    """Each varied path exists and takes its first drawn value (a ConfigError naming the
-    path otherwise) — before any run starts."""
-    from uavform.app import config
+def check_campaign(
+    config_path: str,
+    base: Sequence[str],
+    varies: Sequence[Vary],
+    runs: int = 1,
+    seed: int = 0,
+    engine: str = "auto",
+) -> None:
+    """Before any run starts: every run's drawn values make a valid scenario (a ConfigError
+    naming the field, the run and its value otherwise — a distribution that reaches past
+    what a field allows is bad input), and with ``engine = "batch"`` the kernel covers it."""
+    from uavform.errors import ConfigError
 
-    values = draw_runs(varies, 1, 0)[0]
-    config.load(config_path, [*base, *(_override(k, v) for k, v in values.items())])
+    if engine not in ENGINES:
+        raise InvalidValueError("--engine", engine, " | ".join(ENGINES))
+    for i, values in enumerate(draw_runs(varies, runs, seed)):
+        try:
+            scenario = _load_run(config_path, base, values)
+        except ConfigError as e:
+            drawn = ", ".join(f"{k}={v!r}" for k, v in values.items())
+            raise ConfigError(
+                f"{e.field} (run {i} of the campaign drew {drawn})", e.value, e.allowed
+            ) from None
+        if engine == "batch":
+            from uavform.batch.pack import NotBatchable, check_batchable
+
+            try:
+                check_batchable(scenario)
+            except NotBatchable as e:
+                raise InvalidValueError(
+                    "--engine", engine, f"auto or scalar for this scenario ({e})"
+                ) from None
 
 
 def run_campaign(
@@ -186,12 +251,13 @@ def run_campaign(
     chunk: int | None = None,
     executor: str = "process",
     scheduler: str | None = None,
+    engine: str = "auto",
 ) -> list[tuple[int, dict[str, Any], dict[str, Any]]]:
     """Run the campaign in chunks of ``chunk`` runs (None: several per worker) on
     ``executor`` (``process``, or ``dask``: a LocalCluster of ``workers``, or the cluster at
-    ``scheduler``); ``done`` receives (run, values, metrics) as chunks finish (a caller keeps
-    them if the campaign is cut short), ``progress`` (runs done, runs).  Sorted by run on
-    return."""
+    ``scheduler``), each run on ``engine`` (:func:`run_chunk`); ``done`` receives (run,
+    values, metrics) as chunks finish (a caller keeps them if the campaign is cut short),
+    ``progress`` (runs done, runs).  Sorted by run on return."""
     from uavform.app.campaign_exec import execute
 
     def on_done(results: list[tuple[int, dict[str, Any], dict[str, Any]]]) -> None:
@@ -200,7 +266,7 @@ def run_campaign(
             progress(len(done), runs)
 
     items = list(enumerate(draw_runs(varies, runs, seed)))
-    execute(executor, config_path, base, items, chunk, workers, scheduler, on_done)
+    execute(executor, config_path, base, items, chunk, workers, scheduler, on_done, engine)
     done.sort(key=lambda x: x[0])
     return done
 
@@ -289,9 +355,12 @@ def summarize(
             )
         followers[vid] = stats
     failed_runs = sum(any(m[v]["failed"] for v in m) for _, _, m in done)
+    # which engine ran each run (its followers' metrics all say the same)
+    engines = Counter(next(iter(m.values())).get("engine", "scalar") for _, _, m in done if m)
     return {
         **meta,
         "runs_done": len(done),
+        "runs_by_engine": dict(sorted(engines.items())),
         "failure_rate": failed_runs / len(done) if done else None,
         "followers": followers,
     }

@@ -55,11 +55,13 @@ def split(items: Sequence[Item], size: int) -> list[list[Item]]:
     return [list(items[k : k + size]) for k in range(0, len(items), size)]
 
 
-def _chunk_task(config_path: str, base: Sequence[str], items: Sequence[Item]) -> Result:
+def _chunk_task(
+    config_path: str, base: Sequence[str], items: Sequence[Item], engine: str = "auto"
+) -> Result:
     from uavform.app.campaign import run_chunk
 
     try:
-        return run_chunk(config_path, base, items)
+        return run_chunk(config_path, base, items, engine)
     except UavformError as e:
         a, b = items[0][0], items[-1][0]
         which = f"run {a}" if a == b else f"one of runs {a}-{b}"
@@ -90,12 +92,12 @@ def _collect(finished: Sequence[Any], on_done: OnDone) -> None:
 
 def run_process(
     config_path: str, base: Sequence[str], chunks: Sequence[list[Item]], workers: int,
-    on_done: OnDone,
+    on_done: OnDone, engine: str = "auto",
 ) -> None:  # fmt: skip
     pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), initializer=_worker_init)
     try:
         pending: set[Future[Result]] = {
-            pool.submit(_chunk_task, config_path, base, c) for c in chunks
+            pool.submit(_chunk_task, config_path, base, c, engine) for c in chunks
         }
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -244,7 +246,11 @@ def _materialise(name: str, files: Mapping[str, str]) -> str:
 
 
 def run_shipped_chunk(
-    config_path: str, files: Mapping[str, str], base: Sequence[str], items: Sequence[Item]
+    config_path: str,
+    files: Mapping[str, str],
+    base: Sequence[str],
+    items: Sequence[Item],
+    engine: str = "auto",
 ) -> Result:
     """A chunk on a Dask worker: the config at ``config_path`` if it and the files it names
     are there as shipped, else the shipped copy."""
@@ -256,12 +262,12 @@ def run_shipped_chunk(
         )
     except (OSError, UnicodeDecodeError):
         here = False
-    return _chunk_task(config_path if here else _materialise(p.name, files), base, items)
+    return _chunk_task(config_path if here else _materialise(p.name, files), base, items, engine)
 
 
 def run_dask(
     config_path: str, base: Sequence[str], items: Sequence[Item], chunk: int | None,
-    workers: int, scheduler: str | None, on_done: OnDone,
+    workers: int, scheduler: str | None, on_done: OnDone, engine: str = "auto",
 ) -> None:  # fmt: skip
     from distributed import as_completed
 
@@ -270,7 +276,7 @@ def run_dask(
         chunks = split(items, chunk or default_chunk(len(items), threads))
         files = shipment(config_path, base, chunks)
         futures = [
-            client.submit(run_shipped_chunk, config_path, files, base, c, pure=False)
+            client.submit(run_shipped_chunk, config_path, files, base, c, engine, pure=False)
             for c in chunks
         ]
         try:
@@ -289,9 +295,11 @@ def run_dask(
 def execute(
     executor: str, config_path: str, base: Sequence[str], items: Sequence[Item],
     chunk: int | None, workers: int, scheduler: str | None, on_done: OnDone,
+    engine: str = "auto",
 ) -> None:  # fmt: skip
     """Run ``items`` (run, values) in chunks of ``chunk`` runs (None: :func:`default_chunk`)
-    on ``executor``; ``on_done`` receives each finished chunk's results."""
+    on ``executor``, each run on ``engine`` (campaign.run_chunk); ``on_done`` receives each
+    finished chunk's results."""
     if executor not in EXECUTORS:
         raise InvalidValueError("--executor", executor, " or ".join(EXECUTORS))
     if scheduler is not None and executor != "dask":
@@ -299,10 +307,10 @@ def execute(
     if not items:
         return
     if executor == "dask":
-        run_dask(config_path, base, items, chunk, workers, scheduler, on_done)
+        run_dask(config_path, base, items, chunk, workers, scheduler, on_done, engine)
         return
     chunks = split(items, chunk or default_chunk(len(items), workers))
-    run_process(config_path, base, chunks, workers, on_done)
+    run_process(config_path, base, chunks, workers, on_done, engine)
 
 
 __all__ = [

@@ -1,6 +1,6 @@
 """``uavform campaign CONFIG --runs N --vary KEY=DIST ... [--seed S] [--workers W]
-[--chunk C] [--executor process|dask] [--scheduler ADDRESS]`` (:mod:`uavform.app.campaign`,
-:mod:`uavform.app.campaign_exec`)."""
+[--chunk C] [--executor process|dask] [--scheduler ADDRESS] [--engine auto|scalar|batch]``
+(:mod:`uavform.app.campaign`, :mod:`uavform.app.campaign_exec`)."""
 
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if not args.vary:
         raise InvalidValueError("--vary", None, "at least one KEY=DIST")
     varies = [parse_vary(v) for v in args.vary]
-    check_campaign(str(path), base, varies)
+    check_campaign(str(path), base, varies, runs, seed, args.engine)
     out = OutputDir(
         args.out if args.out is not None else Path("runs") / f"{scenario.name}-campaign"
     )
@@ -88,6 +88,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         "vary": [{"path": v.path, "distribution": v.kind, "args": list(v.args)} for v in varies],
         "set": list(base),
         "executor": args.executor,
+        "engine": args.engine,
         **({"scheduler": args.scheduler} if args.scheduler is not None else {}),
     }
     done: list = []
@@ -98,6 +99,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             run_campaign(
                 str(path), base, varies, runs, seed, workers, done, eta,
                 chunk=chunk, executor=args.executor, scheduler=args.scheduler,
+                engine=args.engine,
             )  # fmt: skip
         except (KeyboardInterrupt, UavformError) as e:
             if isinstance(e, InvalidValueError) or not done:
@@ -145,6 +147,12 @@ def add_campaign_command(sub: Any) -> None:
     c.add_argument(
         "--scheduler", default=None, metavar="ADDRESS",
         help="with --executor dask: an existing cluster's scheduler, e.g. tcp://HOST:8786",
+    )  # fmt: skip
+    c.add_argument(
+        "--engine", default="auto", metavar="{auto,scalar,batch}",
+        help="auto: the batched kernel (uavform.batch) for the runs it covers, the scalar "
+        "runner for the rest (default); scalar: the scalar runner only; batch: refuse runs "
+        "the kernel does not cover",
     )  # fmt: skip
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="base overrides")
     c.add_argument("--out", help="output directory (default runs/<scenario>-campaign)")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import types
 import typing
@@ -84,11 +85,18 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     raise ConfigError(path, value, f"a value of type {tp}")
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints`` once per class (it compiles every string annotation: two
+    thirds of a config load, which a campaign does once per run)."""
+    return typing.get_type_hints(cls)
+
+
 def build(cls: type, data: Any, path: str, exclude: Iterable[str] = ()) -> Any:
     """Construct dataclass ``cls`` from a TOML table, validating every key."""
     if not isinstance(data, Mapping):
         raise ConfigError(path or "(top level)", data, "a table")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = [f for f in dataclasses.fields(cls) if f.init and f.name not in exclude]
     allowed = {f.name for f in fields}
     for key in data:
