@@ -390,6 +390,16 @@ class MavlinkAutopilot:
         decoded).  Called in the reader thread for every decoded state, with its message."""
         return state
 
+    def restart_estimates(self) -> None:
+        """Forget what was estimated from the telemetry so far (the vehicle was reset to
+        its initial state: nothing may be differenced or filtered across the jump) — the
+        decoder's rates and a firmware adapter's own estimates (:meth:`_restart_refinement`)."""
+        self.decoder.restart()
+        self._restart_refinement()
+
+    def _restart_refinement(self) -> None:
+        """Reset the state :meth:`_refine_state` keeps (firmware specific; default: none)."""
+
     def _note_async_rejection(self, p: PendingCommand) -> None:
         with self._lock:
             self._rejections.append((p.name, p.result if p.result is not None else -1))

@@ -282,6 +282,9 @@ class ArduPlaneAutopilot(MavlinkAutopilot):
         t_ms = getattr(msg, "time_boot_ms", None)
         return self.path.refine(state, None if t_ms is None else t_ms * 1e-3)
 
+    def _restart_refinement(self) -> None:
+        self.path.reset()
+
     def _update_ratio(self, air_mps: float, ground_mps: float) -> None:
         """Low-pass ρ̂ = air / ground over ``speed_ratio_tau_s`` of vehicle time."""
         if not (math.isfinite(air_mps) and math.isfinite(ground_mps)):

@@ -247,8 +247,10 @@ class SteppedSitlClock(_PacedClock):
             if reset:
                 lv.process.reset()
                 # nothing is in flight (the barrier above came after every sample): the
-                # decoder starts afresh, so V̇, ω̇ are not differenced across the reset
-                lv.adapter.decoder.restart()
+                # decoder and the adapter's estimates start afresh, so nothing is
+                # differenced or filtered across the reset (a bring-up's history would
+                # otherwise shape the run's first seconds)
+                lv.adapter.restart_estimates()
             lv.process.step(0.0, seq)
         for vid, lv in self.vehicles.items():
             if not lv.adapter.link.wait_until(lambda v=vid: self._reached(v, seq), STEP_TIMEOUT_S):
