@@ -7,10 +7,11 @@ Plain arrays in, plain arrays out; :mod:`uavform.batch.pack` builds them from va
 covers.  The layout of every array is given by the index constants below (numba reads
 module-level integers as compile-time constants).
 
-Why compiled, not numpy over runs (bench/bench_batch.py): a numpy-vectorised tick costs
-~200 ufunc calls whatever the batch size — ≈ 170 µs per tick at one run, 0.5 µs per
-run-step at 500 runs — so it cannot make a single run faster than the scalar path; the
-compiled per-run loop costs ≈ 0.2 µs per vehicle-step at any batch size.
+Why compiled, not numpy over runs (bench/bench_batch.py, docs/campaign.md): a
+numpy-vectorised tick costs ~200 array operations whatever the batch size — ≈ 100 µs per
+tick at one run, 0.35 µs per run at 1,000 runs — so it cannot make a single run faster than
+the scalar path; the compiled per-run loop costs ≈ 0.3 µs per vehicle-step at any batch
+size (more with a long dead time: the predictor).
 """
 
 from __future__ import annotations
