@@ -21,7 +21,21 @@ import math
 import numpy as np
 from numba import njit
 
-TWO_PI = 2.0 * math.pi
+from uavform.batch.formulas import (
+    TWO_PI,
+    approach,
+    arc,
+    clip,
+    g_solve,
+    minmax,
+    polar,
+    py_mod,
+    s_terms,
+    sliding_terms,
+    switch,
+    toward,
+    wrap_pi,
+)
 
 # --- vehicle parameters: vpar[r, v, :] ---
 VP_VMIN, VP_VMAX, VP_WMAX, VP_CLIMB, VP_SINK = 0, 1, 2, 3, 4
@@ -79,122 +93,6 @@ N_TRACE = 11
 
 SETTLE_RANGE_M = 1.0
 SETTLE_BEARING_RAD = 0.01
-
-
-@njit(cache=True)
-def _wrap_pi(a):
-    x = np.fmod(a + math.pi, TWO_PI)
-    if x <= 0.0:
-        x += TWO_PI
-    return x - math.pi
-
-
-@njit(cache=True)
-def _wrap_2pi(a):
-    x = np.fmod(a, TWO_PI)
-    if x < 0.0:
-        x += TWO_PI
-    return 0.0 if x >= TWO_PI else x
-
-
-@njit(cache=True)
-def _clip(x, lo, hi):
-    return lo if x < lo else hi if x > hi else x
-
-
-@njit(cache=True)
-def _minmax(x, lo, hi):
-    """min(max(x, lo), hi) as Python evaluates it (VehicleLimits.clamp)."""
-    y = lo if lo > x else x
-    return hi if hi < y else y
-
-
-@njit(cache=True)
-def _switch(kind, x, width):
-    if kind == 1:
-        return math.atan(x / width)
-    if kind == 2:
-        return min(max(x / width, -1.0), 1.0)
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    return 0.0
-
-
-@njit(cache=True)
-def _polar(ln, le, lpsi, n, e, psi):
-    """(l, η, γ) of (4.7)-(4.8) (uavform.kinematics.relative_polar)."""
-    dn = ln - n
-    de = le - e
-    eta = _wrap_2pi(math.pi + math.atan2(de, dn) - lpsi)
-    gamma = _wrap_pi(lpsi + eta - psi)
-    return math.sqrt(dn * dn + de * de), eta, gamma
-
-
-@njit(cache=True)
-def _arc(v, w, psi, dt):
-    """uavform.kinematics.arc_displacement."""
-    dpsi = w * dt
-    if abs(dpsi) < 1e-9:
-        return v * dt * math.cos(psi + 0.5 * dpsi), v * dt * math.sin(psi + 0.5 * dpsi)
-    r = v / w
-    return r * (math.sin(psi + dpsi) - math.sin(psi)), r * (math.cos(psi) - math.cos(psi + dpsi))
-
-
-@njit(cache=True)
-def _g_solve(l, gamma, v, w1, w2):
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    return -cg * w1 + l * sg * w2, (-sg * w1 - l * cg * w2) / v
-
-
-@njit(cache=True)
-def _s_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
-    """S of (4.13) (uavform.controllers._formation.s_terms)."""
-    sg = math.sin(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    s1 = (
-        v * v * sg * sg / l
-        + vj * vj * se * se / l
-        - vj_dot * ce
-        - vj * se * wj
-        - 2.0 * vj * v * sg * se / l
-    )
-    l2 = l * l
-    s2 = (
-        -2.0 * vj * v * math.sin(gamma + eta) / l2
-        + vj * vj * math.sin(2.0 * eta) / l2
-        + v * v * math.sin(2.0 * gamma) / l2
-        + vj_dot * se / l
-        - vj * wj * ce / l
-        - wj_dot
-    )
-    return s1, s2
-
-
-@njit(cache=True)
-def _sliding_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
-    """The leader- and V_k-dependent part of (4.21) (_formation.sliding_terms)."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    ldot = v * math.cos(gamma) - vj * math.cos(eta)
-    etadot = (vj * math.sin(eta) - v * math.sin(gamma)) / l - wj
-    d0, d1 = -sg, -cg / l
-    l0, l1 = 0.0, sg / (l * l)
-    g20, g21 = -ce, se / l
-    gd0, gd1 = se * etadot, ce * etadot / l - se * ldot / (l * l)
-    g30, g31 = 0.0, -1.0
-    t0 = (
-        -((d0 * etadot + l0 * ldot) * v)
-        + (-gd0 * vj - d0 * v * wj)
-        + (-g20 * vj_dot - g30 * wj_dot)
-    )
-    t1 = (
-        -((d1 * etadot + l1 * ldot) * v)
-        + (-gd1 * vj - d1 * v * wj)
-        + (-g21 * vj_dot - g31 * wj_dot)
-    )
-    return t0, t1
 
 
 @njit(cache=True)
@@ -276,8 +174,8 @@ def run_batch(
                         _observe(X, cmd, pipe, pidx, prev, vpar, r, v, t, dt, False, obs)
                     vc, wc = sched[v, 0], sched[v, 1]
                     if p[VP_SHAPED] > 0.0:  # uavform.shaping.shape
-                        wc = _toward(shaped[v, 1], wc, p[VP_SHAPE_W] * dt)
-                        vc = _toward(shaped[v, 0], vc, p[VP_SHAPE_V] * dt)
+                        wc = toward(shaped[v, 1], wc, p[VP_SHAPE_W] * dt)
+                        vc = toward(shaped[v, 0], vc, p[VP_SHAPE_V] * dt)
                         shaped[v, 0], shaped[v, 1] = vc, wc
                     _send(cmd, p, v, vc, wc, sched[v, 2])
                     if with_trace:
@@ -290,7 +188,7 @@ def run_batch(
                 _observe(X, cmd, pipe, pidx, prev, vpar, r, v, t, dt, False, obs)
                 _observe(X, cmd, pipe, pidx, prev, vpar, r, lv, t, dt, follower_of[lv] < 0, lobs)
                 if k == 0:  # HoldMapper.reset, the in-flight queue (hold what it does)
-                    hold[f, 0] = _clip(obs[5], p[VP_VMIN], p[VP_VMAX])
+                    hold[f, 0] = clip(obs[5], p[VP_VMIN], p[VP_VMAX])
                     hold[f, 1] = obs[6]
                     hold[f, 2] = 0.0
                     for j in range(int(q[FP_NDELAY])):
@@ -330,8 +228,8 @@ def _send(cmd, p, v, vc, wc, hc):
     if p[VP_VMIN] <= vc <= p[VP_VMAX] and -wmax <= wc <= wmax:
         cmd[v, 0], cmd[v, 1] = vc, wc
     else:
-        cmd[v, 0] = _minmax(vc, p[VP_VMIN], p[VP_VMAX])
-        cmd[v, 1] = _minmax(wc, -wmax, wmax)
+        cmd[v, 0] = minmax(vc, p[VP_VMIN], p[VP_VMAX])
+        cmd[v, 1] = minmax(wc, -wmax, wmax)
     cmd[v, 2] = hc
 
 
@@ -401,7 +299,7 @@ def _advance(X, cmd, alt_ref, prev, pipe, pidx, vpar, nodes, r, v, dt):
     else:
         h1 = alt_cmd + rate * dt
         hd1 = rate
-    X[v, 0], X[v, 1], X[v, 2], X[v, 3] = n, e, _wrap_pi(psi1), v1
+    X[v, 0], X[v, 1], X[v, 2], X[v, 3] = n, e, wrap_pi(psi1), v1
     X[v, 4], X[v, 5], X[v, 6] = w1, h1, hd1
     alt_ref[v] += rate * dt
 
@@ -431,24 +329,24 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
                 ps = psi + wc * s + dw * b
                 n += vs * math.cos(ps)
                 e += vs * math.sin(ps)
-            psi = _wrap_pi(psi + wc * period + dw * eb)
+            psi = wrap_pi(psi + wc * period + dw * eb)
             sv = vc + dv * ea
             sw = wc + dw * ec
         st_t = obs[0] + period * nd
         if ctype != 3:  # prediction.extrapolate of the leader's state
             hz = st_t - lt
             if hz > 0.0:
-                dn, de = _arc(lv, lw, lpsi, hz)
+                dn, de = arc(lv, lw, lpsi, hz)
                 lt = lt + hz
                 ln, le = ln + dn, le + de
                 lh = lh + lhd * hz
-                lpsi = _wrap_pi(lpsi + lw * hz)
+                lpsi = wrap_pi(lpsi + lw * hz)
     sp = FP_SP
     sp_l, sp_b, sp_ld, sp_bd, sp_la, sp_ba = (
         q[sp], q[sp + 1], q[sp + 3], q[sp + 4], q[sp + 5], q[sp + 6],
     )  # fmt: skip
     if q[FP_GOV] > 0.0:  # the reference governor (uavform.governor.govern)
-        g_rng, g_brg, _ = _polar(ln, le, lpsi, n, e, psi)
+        g_rng, g_brg, _ = polar(ln, le, lpsi, n, e, psi)
         sp_l, sp_b, sp_ld, sp_bd, sp_la, sp_ba = _govern(
             gov[f], g_rng, g_brg, q[sp], q[sp + 1], q, period
         )
@@ -466,11 +364,11 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
                 prn = trk[f, 1] + trk[f, 4] * tdt
                 pre = trk[f, 2] + trk[f, 5] * tdt
                 prh = trk[f, 3] + trk[f, 6] * tdt
-                rn, re, rh = pn_ - prn, pe_ - pre, _wrap_pi(ph_ - prh)
+                rn, re, rh = pn_ - prn, pe_ - pre, wrap_pi(ph_ - prh)
                 if trk[f, 7] == 1.0:
                     vn = (pn_ - trk[f, 1]) / tdt
                     ve = (pe_ - trk[f, 2]) / tdt
-                    w = _wrap_pi(ph_ - trk[f, 3]) / tdt
+                    w = wrap_pi(ph_ - trk[f, 3]) / tdt
                     trk[f, 0], trk[f, 1], trk[f, 2], trk[f, 3] = pt, pn_, pe_, ph_
                     trk[f, 4], trk[f, 5], trk[f, 6], trk[f, 7] = vn, ve, w, 2.0
                 else:
@@ -480,7 +378,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
                     trk[f, 0] = pt
                     trk[f, 1] = prn + ta * rn
                     trk[f, 2] = pre + ta * re
-                    trk[f, 3] = _wrap_pi(prh + ta * rh)
+                    trk[f, 3] = wrap_pi(prh + ta * rh)
                     trk[f, 7] += 1.0
         lpsi = ph_
         ln, le = pn_, pe_
@@ -494,7 +392,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
     else:
         vj, wj = lv, lw
     # measure + error_state (_formation)
-    l_true, eta, gam = _polar(ln, le, lpsi, n, e, psi)
+    l_true, eta, gam = polar(ln, le, lpsi, n, e, psi)
     l = l_true
     v = sv
     if l < rg:
@@ -504,22 +402,22 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         v = sg if v >= 0.0 else -sg
         acc[f, M_EV_SPEED] += 1.0
     e1 = sp_l - l_true
-    e2 = _wrap_pi(sp_b - eta)
+    e2 = wrap_pi(sp_b - eta)
     ldot = v * math.cos(gam) - vj * math.cos(eta)
     etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
     ed1 = sp_ld - ldot
     ed2 = sp_bd - etadot
     if ctype == 1:  # C1 (4.15)
-        s1, s2 = _s_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
+        s1, s2 = s_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
         w1 = -sp_la + s1 - k1 * ed1 - e1
         w2 = -sp_ba + s2 - k2 * ed2 - e2
     elif ctype == 2:  # C2 (4.24)
-        t1, t2 = _sliding_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
+        t1, t2 = sliding_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
         r1 = ed1 + k1 * e1
         r2 = ed2 + k2 * e2
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
-        phi1 = q[FP_LIN] * r1 + q[FP_SWG] * _switch(kind, r1, width)
-        phi2 = q[FP_LIN] * r2 + q[FP_SWG] * _switch(kind, r2, width)
+        phi1 = q[FP_LIN] * r1 + q[FP_SWG] * switch(kind, r1, width)
+        phi2 = q[FP_LIN] * r2 + q[FP_SWG] * switch(kind, r2, width)
         w1 = -sp_la - t1 - k1 * ed1 - phi1
         w2 = -sp_ba - t2 - k2 * ed2 - phi2
     else:  # C3 (4.30)
@@ -528,13 +426,13 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
         w1 = (
             -sp_la + q1 * v * v - 2.0 * k1 * ed1 - k1 * k1 * e1
-            - q[FP_BETA1] * _switch(kind, e1, width)
+            - q[FP_BETA1] * switch(kind, e1, width)
         )  # fmt: skip
         w2 = (
             -sp_ba + q2 * v * v - 2.0 * k2 * ed2 - k2 * k2 * e2
-            - q[FP_BETA2] * _switch(kind, e2, width)
+            - q[FP_BETA2] * switch(kind, e2, width)
         )  # fmt: skip
-    u1, u2 = _g_solve(l, gam, v, w1, w2)
+    u1, u2 = g_solve(l, gam, v, w1, w2)
     if not (math.isfinite(u1) and math.isfinite(u2)):
         u1 = u2 = 0.0
         acc[f, M_EV_NONFINITE] += 1.0
@@ -549,15 +447,15 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
     ref = hold[f, 0] + a * period
     if q[FP_H_BLEED] > 0.0:
         ref += (sv - ref) * min(1.0, period / q[FP_H_BLEED])
-    ref_c = _clip(ref, vmin, vmax)
+    ref_c = clip(ref, vmin, vmax)
     v_want = ref_c + q[FP_H_TAUV] * a + q[FP_H_KV] * (ref_c - sv)
-    vc = _clip(v_want, vmin, vmax)
-    wd = _clip(u2, -wmax, wmax)
+    vc = clip(v_want, vmin, vmax)
+    wd = clip(u2, -wmax, wmax)
     raw_rate = (wd - hold[f, 1]) / period
     filt = min(1.0, period / q[FP_H_FILT]) if q[FP_H_FILT] > 0.0 else 1.0
     wdot = hold[f, 2] + filt * (raw_rate - hold[f, 2])
     w_want = wd + q[FP_H_TAUW] * wdot + q[FP_H_KW] * (wd - sw)
-    wc = _clip(w_want, -wmax, wmax)
+    wc = clip(w_want, -wmax, wmax)
     sat = rate_clipped or ref_c != ref or vc != v_want or wd != u2 or wc != w_want
     hold[f, 0], hold[f, 1], hold[f, 2] = ref_c, wd, wdot
     alt_cmd = lh + q[sp + 2]
@@ -572,67 +470,36 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
 
 
 @njit(cache=True)
-def _toward(x, target, step):
-    if step <= 0.0:
-        return target
-    return x + min(max(target - x, -step), step)
-
-
-@njit(cache=True)
-def _approach(x, rate, target, max_rate, max_accel, dt):
-    """uavform.governor.approach: (x, ẋ, ẍ) after ``dt``."""
-    d = target - x
-    want = math.copysign(min(math.sqrt(2.0 * max_accel * abs(d)), max_rate), d)
-    if abs(d) <= max_accel * dt * dt and abs(rate) <= max_accel * dt:
-        return target, 0.0, -rate / dt
-    acc = _clip((want - rate) / dt, -max_accel, max_accel)
-    rate1 = rate + acc * dt
-    return x + 0.5 * (rate + rate1) * dt, rate1, acc
-
-
-@njit(cache=True)
 def _govern(g, range_m, bearing_rad, l_d, eta_d, q, dt):
     """uavform.governor.govern on memory ``g`` (started, l_v, l̇_v, η_v, η̇_v): the set
     point (l, η, l̇, η̇, l̈, η̈) handed to the law."""
     eta_min, eta_max = 0.5 * math.pi, 1.5 * math.pi
     if g[0] == 0.0:
         g[0], g[1], g[2] = 1.0, max(range_m, 1.0), 0.0
-        g[3], g[4] = _clip(bearing_rad, eta_min, eta_max), 0.0
-    l_v, l_dot, l_acc = _approach(g[1], g[2], l_d, q[FP_GOV_RR], q[FP_GOV_RA], dt)
-    eta_target = g[3] + _wrap_pi(eta_d - g[3])
-    e_v, e_dot, e_acc = _approach(g[3], g[4], eta_target, q[FP_GOV_BR], q[FP_GOV_BA], dt)
+        g[3], g[4] = clip(bearing_rad, eta_min, eta_max), 0.0
+    l_v, l_dot, l_acc = approach(g[1], g[2], l_d, q[FP_GOV_RR], q[FP_GOV_RA], dt)
+    eta_target = g[3] + wrap_pi(eta_d - g[3])
+    e_v, e_dot, e_acc = approach(g[3], g[4], eta_target, q[FP_GOV_BR], q[FP_GOV_BA], dt)
     lmax, bmax = q[FP_GOV_LMAX], q[FP_GOV_BMAX]
     lo, hi = range_m - lmax, range_m + lmax
     if not lo <= l_v <= hi:
-        l_v, l_dot, l_acc = _clip(l_v, lo, hi), 0.0, 0.0
-    d_eta = _wrap_pi(e_v - bearing_rad)
+        l_v, l_dot, l_acc = clip(l_v, lo, hi), 0.0, 0.0
+    d_eta = wrap_pi(e_v - bearing_rad)
     if abs(d_eta) > bmax:
         e_v = bearing_rad + math.copysign(bmax, d_eta)
         e_dot = e_acc = 0.0
     l_v = max(l_v, 1.0)
-    e_v = _clip(_py_mod(e_v, TWO_PI), eta_min, eta_max)
+    e_v = clip(py_mod(e_v, TWO_PI), eta_min, eta_max)
     g[1], g[2], g[3], g[4] = l_v, l_dot, e_v, e_dot
     return l_v, e_v, l_dot, e_dot, l_acc, e_acc
 
 
 @njit(cache=True)
-def _py_mod(a, b):
-    """Python's float ``a % b`` (the result takes b's sign)."""
-    m = np.fmod(a, b)
-    if m != 0.0:
-        if (b < 0.0) != (m < 0.0):
-            m += b
-    else:
-        m = math.copysign(0.0, b)
-    return m
-
-
-@njit(cache=True)
 def _record(m, q, t, obs, lobs, cmd, dt):
     """FollowerAgent.record's statistics (and the campaign's): returns (e_l, e_η)."""
-    rng, brg, _ = _polar(lobs[1], lobs[2], lobs[4], obs[1], obs[2], obs[4])
+    rng, brg, _ = polar(lobs[1], lobs[2], lobs[4], obs[1], obs[2], obs[4])
     e_l = q[FP_SP] - rng
-    e_b = _wrap_pi(q[FP_SP + 1] - brg)
+    e_b = wrap_pi(q[FP_SP + 1] - brg)
     vc, wc = cmd[0], cmd[1]
     m[M_ENERGY] += (vc * vc + wc * wc) * dt
     if abs(vc) > m[M_MAX_V]:
