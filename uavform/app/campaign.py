@@ -266,6 +266,12 @@ def run_campaign(
             progress(len(done), runs)
 
     items = list(enumerate(draw_runs(varies, runs, seed)))
+    if engine != "scalar" and items:
+        # compile the kernel here, once: forked pool workers inherit it, others find it in
+        # numba's cache (a fresh install would otherwise compile it in every worker at once)
+        from uavform.batch.engine import warm_up
+
+        warm_up(_load_run(config_path, base, items[0][1]))
     execute(executor, config_path, base, items, chunk, workers, scheduler, on_done, engine)
     done.sort(key=lambda x: x[0])
     return done

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -113,6 +113,18 @@ def run_packed(inp: BatchInput, trace: bool = False) -> BatchResult:
     return BatchResult(inp, metrics, series, t, tr if trace else None)
 
 
+def warm_up(scenario: Scenario) -> bool:
+    """Compile (or load from the cache) the kernel by running one tick of ``scenario``, so
+    that worker processes forked afterwards have it ready; False if the kernel does not
+    cover ``scenario`` (nothing done)."""
+    try:
+        inp = pack([scenario])
+    except NotBatchable:
+        return False
+    run_packed(replace(inp, n_steps=1))
+    return True
+
+
 def group_batches(
     scenarios: Sequence[Scenario],
 ) -> tuple[list[list[int]], list[tuple[int, str]]]:
@@ -130,4 +142,4 @@ def group_batches(
     return list(groups.values()), scalar
 
 
-__all__ = ["SERIES_POINTS", "BatchResult", "group_batches", "run_batch", "run_packed"]
+__all__ = ["SERIES_POINTS", "BatchResult", "group_batches", "run_batch", "run_packed", "warm_up"]
