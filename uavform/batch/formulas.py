@@ -1,6 +1,8 @@
 """The scalar formulas the batch kernel (:mod:`uavform.batch.kernel`) is built from, compiled
-with numba: each one the arithmetic, in the same order, of the scalar function it names —
-so the kernel rounds exactly as the scalar runner does."""
+with numba: the scalar functions themselves where numba takes them as written, otherwise
+the arithmetic, in the same order, of the scalar function each names (wraps with
+``np.fmod``: numba has no ``math.fmod``) — so the kernel rounds exactly as the scalar
+runner does (tests/batch/test_formulas.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,17 @@ import math
 import numpy as np
 from numba import njit
 
+from uavform.controllers._formation import g_solve as _g_solve
+from uavform.controllers._formation import s_terms as _s_terms
+from uavform.kinematics import arc_displacement
+
 TWO_PI = 2.0 * math.pi
+
+# the scalar functions themselves where numba compiles them as they are (plain float
+# arithmetic and math calls): one source for both engines
+arc = njit(cache=True)(arc_displacement)  # (4.2)
+g_solve = njit(cache=True)(_g_solve)  # u = g⁻¹(·) w of (4.12)
+s_terms = njit(cache=True)(_s_terms)  # S of (4.13)
 
 
 @njit(cache=True)
@@ -61,46 +73,6 @@ def polar(ln, le, lpsi, n, e, psi):
     eta = wrap_2pi(math.pi + math.atan2(de, dn) - lpsi)
     gamma = wrap_pi(lpsi + eta - psi)
     return math.sqrt(dn * dn + de * de), eta, gamma
-
-
-@njit(cache=True)
-def arc(v, w, psi, dt):
-    """uavform.kinematics.arc_displacement."""
-    dpsi = w * dt
-    if abs(dpsi) < 1e-9:
-        return v * dt * math.cos(psi + 0.5 * dpsi), v * dt * math.sin(psi + 0.5 * dpsi)
-    r = v / w
-    return r * (math.sin(psi + dpsi) - math.sin(psi)), r * (math.cos(psi) - math.cos(psi + dpsi))
-
-
-@njit(cache=True)
-def g_solve(l, gamma, v, w1, w2):
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    return -cg * w1 + l * sg * w2, (-sg * w1 - l * cg * w2) / v
-
-
-@njit(cache=True)
-def s_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
-    """S of (4.13) (uavform.controllers._formation.s_terms)."""
-    sg = math.sin(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    s1 = (
-        v * v * sg * sg / l
-        + vj * vj * se * se / l
-        - vj_dot * ce
-        - vj * se * wj
-        - 2.0 * vj * v * sg * se / l
-    )
-    l2 = l * l
-    s2 = (
-        -2.0 * vj * v * math.sin(gamma + eta) / l2
-        + vj * vj * math.sin(2.0 * eta) / l2
-        + v * v * math.sin(2.0 * gamma) / l2
-        + vj_dot * se / l
-        - vj * wj * ce / l
-        - wj_dot
-    )
-    return s1, s2
 
 
 @njit(cache=True)
