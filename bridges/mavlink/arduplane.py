@@ -41,7 +41,7 @@ rad/s in straight flight with ω_c changing sign continually, docs/mavlink.md). 
 alternative — SET_ATTITUDE_TARGET roll streaming — gives the same bank demand (ArduPlane
 takes roll alone when the type mask ignores the attitude and marks only the roll "rate"
 field, GCS_MAVLink_Plane.cpp; pitch and throttle then stay with TECS), so it would change
-nothing: measured on ArduPlane SITL, ``nav_roll`` is the clip to 0.01° at a constant ω_c
+nothing: measured on ArduPlane SITL, ``nav_roll`` is the clip to 0.02° at a constant ω_c
 and follows a change of ω_c within one 25 Hz sample.
 
 The path the formation sees (``PlaneTurnHold.path_frame``, on by default).  ArduPlane's
