@@ -7,7 +7,8 @@ kernel, wall time and real-time factor; (2) a batch of ``--runs`` §4.4.2 runs w
 and the dead time varied, in one process: wall time and µs per vehicle-step (pack and
 kernel separately); (3) why the kernel is compiled: a numpy-vectorised tick of the same
 arithmetic (C2, the hold mapping, the vehicle step) over R runs, µs per tick at R = 1, 100,
-1000.  The first kernel call compiles (cached afterwards in __pycache__); it is timed apart.
+1000.  The first kernel call compiles (cached afterwards: uavform/batch/_jit.py); it is timed
+apart.
 """
 
 from __future__ import annotations

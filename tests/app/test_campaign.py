@@ -374,3 +374,11 @@ def test_a_draw_outside_a_fields_range_is_bad_input_naming_the_run(tmp_path, cap
     err = capsys.readouterr().err
     assert "formation.wing.controller.hold.dead_time_s" in err and "run " in err
     assert "half the controller period" in err and not out.exists()
+
+
+def test_an_unknown_engine_is_refused_by_the_api_too():
+    from uavform.app.campaign import run_chunk
+
+    path = str(config.resolve("thesis/ch4_c2_turns"))
+    with pytest.raises(InvalidValueError, match="--engine"):
+        run_chunk(path, ["scenario.duration_s=2"], [(0, {})], engine="bogus")

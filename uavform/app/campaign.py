@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from uavform.batch import SERIES_POINTS as ENVELOPE_POINTS
 from uavform.errors import InvalidValueError
 from uavform.scenario import Scenario
 
@@ -36,8 +37,6 @@ DISTRIBUTIONS = "uniform(a,b), normal(mu,sigma), choice(x,y,...), grid(a,b,n)"
 #: how runs are computed (run_chunk): the batch kernel where it covers a run, always the
 #: scalar runner, or the batch kernel only
 ENGINES = ("auto", "scalar", "batch")
-#: points of each run's error time series kept for the envelope plot
-ENVELOPE_POINTS = 200
 _DIST_RE = re.compile(r"^\s*(uniform|normal|choice|grid)\s*\((.*)\)\s*$")
 
 
@@ -182,10 +181,11 @@ def run_chunk(
     through it (uavform.batch, one batch per structure) and the rest on the scalar runner;
     ``scalar`` runs everything on the scalar runner; ``batch`` refuses what the kernel does
     not cover (:class:`~uavform.batch.pack.NotBatchable`)."""
+    _check_engine(engine)
     scenarios = [_load_run(config_path, base, values) for _, values in items]
     metrics: dict[int, dict[str, Any]] = {}
     rest: list[int] = list(range(len(items)))
-    if engine != "scalar":
+    if engine != "scalar" and (engine == "batch" or _batch_engine_available()):
         from uavform.batch.engine import group_batches, run_batch
         from uavform.batch.pack import NotBatchable
 
@@ -204,6 +204,38 @@ def run_chunk(
     return [(i, values, metrics[j]) for j, (i, values) in enumerate(items)]
 
 
+def _batch_engine_available() -> bool:
+    """Whether the compiled kernel imports here (``auto`` falls back to the scalar runner
+    on a worker without numba; ``batch`` then fails with the ImportError)."""
+    try:
+        import uavform.batch.kernel  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _check_engine(engine: str) -> None:
+    if engine not in ENGINES:
+        raise InvalidValueError("--engine", engine, " | ".join(ENGINES))
+
+
+def first_batchable(
+    config_path: str, base: Sequence[str], items: Sequence[tuple[int, dict[str, Any]]],
+    tries: int = 32,
+) -> Scenario | None:  # fmt: skip
+    """The first of the first ``tries`` runs that the batch kernel covers (None: none)."""
+    from uavform.batch.pack import NotBatchable, check_batchable
+
+    for _, values in items[:tries]:
+        scenario = _load_run(config_path, base, values)
+        try:
+            check_batchable(scenario)
+        except NotBatchable:
+            continue
+        return scenario
+    return None
+
+
 def check_campaign(
     config_path: str,
     base: Sequence[str],
@@ -211,15 +243,18 @@ def check_campaign(
     runs: int = 1,
     seed: int = 0,
     engine: str = "auto",
+    progress: Callable[[int, int], None] | None = None,
 ) -> None:
     """Before any run starts: every run's drawn values make a valid scenario (a ConfigError
     naming the field, the run and its value otherwise — a distribution that reaches past
-    what a field allows is bad input), and with ``engine = "batch"`` the kernel covers it."""
+    what a field allows is bad input), and with ``engine = "batch"`` the kernel covers it.
+    About 1 ms per run; ``progress(checked, runs)`` every 1,000 runs."""
     from uavform.errors import ConfigError
 
-    if engine not in ENGINES:
-        raise InvalidValueError("--engine", engine, " | ".join(ENGINES))
+    _check_engine(engine)
     for i, values in enumerate(draw_runs(varies, runs, seed)):
+        if progress is not None and i and i % 1000 == 0:
+            progress(i, runs)
         try:
             scenario = _load_run(config_path, base, values)
         except ConfigError as e:
@@ -265,13 +300,17 @@ def run_campaign(
         if progress is not None:
             progress(len(done), runs)
 
+    _check_engine(engine)
     items = list(enumerate(draw_runs(varies, runs, seed)))
-    if engine != "scalar" and items:
-        # compile the kernel here, once: forked pool workers inherit it, others find it in
-        # numba's cache (a fresh install would otherwise compile it in every worker at once)
-        from uavform.batch.engine import warm_up
+    if engine != "scalar" and scheduler is None:
+        # compile the kernel here, once: forked pool workers inherit it, a LocalCluster's
+        # find it in numba's cache (a fresh install would otherwise compile it in every
+        # worker at once); a remote cluster's workers compile their own
+        scenario = first_batchable(config_path, base, items)
+        if scenario is not None:
+            from uavform.batch.engine import warm_up
 
-        warm_up(_load_run(config_path, base, items[0][1]))
+            warm_up(scenario)
     execute(executor, config_path, base, items, chunk, workers, scheduler, on_done, engine)
     done.sort(key=lambda x: x[0])
     return done

@@ -76,7 +76,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if not args.vary:
         raise InvalidValueError("--vary", None, "at least one KEY=DIST")
     varies = [parse_vary(v) for v in args.vary]
-    check_campaign(str(path), base, varies, runs, seed, args.engine)
+
+    def checking(done: int, total: int) -> None:
+        if not args.quiet:
+            sys.stderr.write(f"\rcampaign: checked the draws of {done}/{total} runs")
+            sys.stderr.flush()
+
+    check_campaign(str(path), base, varies, runs, seed, args.engine, checking)
+    if runs >= 1000 and not args.quiet:
+        sys.stderr.write(f"\rcampaign: checked the draws of {runs}/{runs} runs\n")
     out = OutputDir(
         args.out if args.out is not None else Path("runs") / f"{scenario.name}-campaign"
     )

@@ -17,12 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from uavform.batch import SERIES_POINTS
 from uavform.batch import kernel as K
 from uavform.batch.pack import BatchInput, NotBatchable, check_batchable, pack, structure_key
 from uavform.scenario import Scenario
-
-#: points of each run's |range error| series kept for envelope plots (campaign)
-SERIES_POINTS = 200
 
 
 @dataclass(frozen=True)

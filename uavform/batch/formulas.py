@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from uavform.batch._jit import jit
 from uavform.controllers._formation import g_solve as _g_solve
 from uavform.controllers._formation import s_terms as _s_terms
 from uavform.kinematics import arc_displacement
@@ -19,12 +19,12 @@ TWO_PI = 2.0 * math.pi
 
 # the scalar functions themselves where numba compiles them as they are (plain float
 # arithmetic and math calls): one source for both engines
-arc = njit(cache=True)(arc_displacement)  # (4.2)
-g_solve = njit(cache=True)(_g_solve)  # u = g⁻¹(·) w of (4.12)
-s_terms = njit(cache=True)(_s_terms)  # S of (4.13)
+arc = jit(arc_displacement)  # (4.2)
+g_solve = jit(_g_solve)  # u = g⁻¹(·) w of (4.12)
+s_terms = jit(_s_terms)  # S of (4.13)
 
 
-@njit(cache=True)
+@jit
 def wrap_pi(a):
     x = np.fmod(a + math.pi, TWO_PI)
     if x <= 0.0:
@@ -32,7 +32,7 @@ def wrap_pi(a):
     return x - math.pi
 
 
-@njit(cache=True)
+@jit
 def wrap_2pi(a):
     x = np.fmod(a, TWO_PI)
     if x < 0.0:
@@ -40,19 +40,19 @@ def wrap_2pi(a):
     return 0.0 if x >= TWO_PI else x
 
 
-@njit(cache=True)
+@jit
 def clip(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
 
-@njit(cache=True)
+@jit
 def minmax(x, lo, hi):
     """min(max(x, lo), hi) as Python evaluates it (VehicleLimits.clamp)."""
     y = lo if lo > x else x
     return hi if hi < y else y
 
 
-@njit(cache=True)
+@jit
 def switch(kind, x, width):
     if kind == 1:
         return math.atan(x / width)
@@ -65,7 +65,7 @@ def switch(kind, x, width):
     return 0.0
 
 
-@njit(cache=True)
+@jit
 def polar(ln, le, lpsi, n, e, psi):
     """(l, η, γ) of (4.7)-(4.8) (uavform.kinematics.relative_polar)."""
     dn = ln - n
@@ -75,7 +75,7 @@ def polar(ln, le, lpsi, n, e, psi):
     return math.sqrt(dn * dn + de * de), eta, gamma
 
 
-@njit(cache=True)
+@jit
 def sliding_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
     """The leader- and V_k-dependent part of (4.21) (_formation.sliding_terms)."""
     sg, cg = math.sin(gamma), math.cos(gamma)
@@ -100,14 +100,14 @@ def sliding_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
     return t0, t1
 
 
-@njit(cache=True)
+@jit
 def toward(x, target, step):
     if step <= 0.0:
         return target
     return x + min(max(target - x, -step), step)
 
 
-@njit(cache=True)
+@jit
 def approach(x, rate, target, max_rate, max_accel, dt):
     """uavform.governor.approach: (x, ẋ, ẍ) after ``dt``."""
     d = target - x
@@ -119,7 +119,7 @@ def approach(x, rate, target, max_rate, max_accel, dt):
     return x + 0.5 * (rate + rate1) * dt, rate1, acc
 
 
-@njit(cache=True)
+@jit
 def py_mod(a, b):
     """Python's float ``a % b`` (the result takes b's sign)."""
     m = np.fmod(a, b)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from uavform.batch._jit import jit
 from uavform.batch.formulas import (
     TWO_PI,
     approach,
@@ -95,7 +95,7 @@ SETTLE_RANGE_M = 1.0
 SETTLE_BEARING_RAD = 0.01
 
 
-@njit(cache=True)
+@jit
 def run_batch(
     dt, n_steps, order, lead_of, follower_of, x0, vpar, nodes, seg, fpar, pnodes,
     out, series, stride, trace,
@@ -208,7 +208,7 @@ def run_batch(
                     _advance(X, cmd, alt_ref, prev, pipe, pidx, vpar, nodes, r, v, dt)
 
 
-@njit(cache=True)
+@jit
 def _trace_row(trace, r, v, k, obs, vc, wc, hc):
     trace[r, v, k, 0] = obs[1]
     trace[r, v, k, 1] = obs[2]
@@ -221,7 +221,7 @@ def _trace_row(trace, r, v, k, obs, vc, wc, hc):
     trace[r, v, k, 8] = hc
 
 
-@njit(cache=True)
+@jit
 def _send(cmd, p, v, vc, wc, hc):
     """SimVehicle.send: clip to the limits (VehicleLimits.clamp)."""
     wmax = p[VP_WMAX]
@@ -233,7 +233,7 @@ def _send(cmd, p, v, vc, wc, hc):
     cmd[v, 2] = hc
 
 
-@njit(cache=True)
+@jit
 def _observe(X, cmd, pipe, pidx, prev, vpar, r, v, t, dt, reference, o):
     """SimVehicle.latest_state (or reference_state) into ``o``: t, n, e, h, ψ, V, ω, ḣ,
     V̇, ω̇."""
@@ -256,7 +256,7 @@ def _observe(X, cmd, pipe, pidx, prev, vpar, r, v, t, dt, reference, o):
             o[6] = cmd[v, 1] * gain
 
 
-@njit(cache=True)
+@jit
 def _advance(X, cmd, alt_ref, prev, pipe, pidx, vpar, nodes, r, v, dt):
     """SimVehicle.advance: one period with the command in force (HoldingStep.step)."""
     p = vpar[r, v]
@@ -304,7 +304,7 @@ def _advance(X, cmd, alt_ref, prev, pipe, pidx, vpar, nodes, r, v, dt):
     alt_ref[v] += rate * dt
 
 
-@njit(cache=True)
+@jit
 def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, acc):
     """FollowerAgent.update for C1/C2/C3: predict over the dead time, the law, the hold
     mapping; the command goes to ``last[f]`` and the in-flight queue."""
@@ -469,7 +469,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
     acc[f, M_UPDATES] += 1.0
 
 
-@njit(cache=True)
+@jit
 def _govern(g, range_m, bearing_rad, l_d, eta_d, q, dt):
     """uavform.governor.govern on memory ``g`` (started, l_v, l̇_v, η_v, η̇_v): the set
     point (l, η, l̇, η̇, l̈, η̈) handed to the law."""
@@ -494,7 +494,7 @@ def _govern(g, range_m, bearing_rad, l_d, eta_d, q, dt):
     return l_v, e_v, l_dot, e_dot, l_acc, e_acc
 
 
-@njit(cache=True)
+@jit
 def _record(m, q, t, obs, lobs, cmd, dt):
     """FollowerAgent.record's statistics (and the campaign's): returns (e_l, e_η)."""
     rng, brg, _ = polar(lobs[1], lobs[2], lobs[4], obs[1], obs[2], obs[4])
