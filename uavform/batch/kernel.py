@@ -46,11 +46,10 @@ VP_HAS_ALT = 10  # 1.0: altitude lag (4.3); 0.0: h follows h_c
 VP_NQ = 11  # quadrature nodes used (3 · substeps)
 VP_END_A, VP_END_B, VP_END_C = 12, 13, 14  # lags at s = δT (HoldingStep)
 VP_ALT = 15  # 8 entries: the two rows of the altitude transition
-VP_SCRIPTED = 23  # 1.0: the vehicle flies its schedule
-VP_NSEG = 24  # schedule segments
-VP_SHAPE_W, VP_SHAPE_V = 25, 26  # leader shaping: turn-rate / speed slew (uavform.shaping)
-VP_SHAPED = 27  # 1.0: the schedule is shaped
-N_VP = 28
+VP_NSEG = 23  # schedule segments
+VP_SHAPE_W, VP_SHAPE_V = 24, 25  # leader shaping: turn-rate / speed slew (uavform.shaping)
+VP_SHAPED = 26  # 1.0: the schedule is shaped
+N_VP = 27
 
 # --- follower parameters: fpar[r, f, :] ---
 FP_TYPE = 0  # 1 = C1, 2 = C2, 3 = C3

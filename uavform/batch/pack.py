@@ -134,7 +134,6 @@ def pack(scenarios: Sequence[Scenario]) -> BatchInput:
         for v, spec in enumerate(s.vehicles):
             _pack_vehicle(spec, s, x0[r, v], vpar[r, v], nodes[r, v], seg[r, v])
             if follower_of[v] < 0:
-                vpar[r, v, K.VP_SCRIPTED] = 1.0
                 shaping = spec.shaping.for_followers(
                     f.setpoint for f in s.followers if f.leader == spec.id
                 )
