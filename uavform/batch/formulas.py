@@ -129,3 +129,16 @@ def py_mod(a, b):
     else:
         m = math.copysign(0.0, b)
     return m
+
+
+@jit
+def step_position(n, e, psi, v_cmd, w_cmd, dv, dw, nodes, count):
+    """HoldingStep.step's position integral ∫ V [cos ψ, sin ψ] ds by its quadrature nodes
+    (w·h, s, a(s), b(s)): the vehicle's step and the dead-time predictor's (4.2)-(4.3)."""
+    for q in range(count):
+        wh, s, a, b = nodes[q, 0], nodes[q, 1], nodes[q, 2], nodes[q, 3]
+        vs = wh * (v_cmd + dv * a)
+        ps = psi + w_cmd * s + dw * b
+        n += vs * math.cos(ps)
+        e += vs * math.sin(ps)
+    return n, e

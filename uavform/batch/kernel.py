@@ -32,6 +32,7 @@ from uavform.batch.formulas import (
     py_mod,
     s_terms,
     sliding_terms,
+    step_position,
     switch,
     toward,
     wrap_pi,
@@ -281,13 +282,7 @@ def _advance(X, cmd, alt_ref, prev, pipe, pidx, vpar, nodes, r, v, dt):
     alt_cmd = alt_ref[v]
     dv = v0 - v_in
     dw = w0 - w_in
-    for q in range(int(p[VP_NQ])):
-        nq = nodes[r, v, q]
-        wh, s, a, b = nq[0], nq[1], nq[2], nq[3]
-        vs = wh * (v_in + dv * a)
-        ps = psi + w_in * s + dw * b
-        n += vs * math.cos(ps)
-        e += vs * math.sin(ps)
+    n, e = step_position(n, e, psi, v_in, w_in, dv, dw, nodes[r, v], int(p[VP_NQ]))
     v1 = v_in + dv * p[VP_END_A]
     w1 = w_in + dw * p[VP_END_C]
     psi1 = psi + w_in * dt + dw * p[VP_END_B]
@@ -321,13 +316,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
             vc, wc = c[0], c[1]
             dv = sv - vc
             dw = sw - wc
-            for m in range(N_PNODES):
-                pn = pnodes[r, f, m]
-                wh, s, a, b = pn[0], pn[1], pn[2], pn[3]
-                vs = wh * (vc + dv * a)
-                ps = psi + wc * s + dw * b
-                n += vs * math.cos(ps)
-                e += vs * math.sin(ps)
+            n, e = step_position(n, e, psi, vc, wc, dv, dw, pnodes[r, f], N_PNODES)
             psi = wrap_pi(psi + wc * period + dw * eb)
             sv = vc + dv * ea
             sw = wc + dw * ec
