@@ -2,7 +2,8 @@
 
     python bench/bench_scalar.py [--n N] [--repeats K] [--runs R]
 
-Prints the median time per call of C1, C2, C3 ``step()`` on a realistic state, of the hold
+Prints the median time per call of C1, C2, C3 ``step()`` on a realistic state (C3 with a
+fresh leader pose each call, as it runs), of the hold
 mapping, of one full agent tick (``FollowerAgent.update`` + ``record``), of one vehicle
 advance + state, and the wall time and real-time factor of one lockstep run of thesis
 §4.4.2 (``ch4_c2_turns``: 200 s at 100 Hz, 2 vehicles).  Each per-call figure is the
@@ -13,6 +14,7 @@ batch in brackets (what a loaded machine lets through).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import math
 import statistics
@@ -28,7 +30,7 @@ from uavform.controllers.robust import RobustController
 from uavform.controllers.sliding_mode import SlidingModeController
 from uavform.hold import HoldMapper, HoldMappingSettings
 from uavform.models import HoldingParams
-from uavform.types import FormationSetpoint, VehicleKind, VehicleLimits, VehicleState
+from uavform.types import FormationSetpoint, Pose, VehicleKind, VehicleLimits, VehicleState
 
 SCENARIO = "thesis/ch4_c2_turns"
 # mid-manoeuvre states of §4.4.2 (follower behind and to the side of a turning leader)
@@ -55,14 +57,45 @@ def per_call_ns(fn: Callable[[], object], n: int, repeats: int) -> tuple[float, 
 
 def bench_controllers(n: int, repeats: int) -> dict[str, tuple[float, float]]:
     out = {}
-    for ctrl in (FeedbackLinearizationController(), SlidingModeController(), RobustController()):
-        lead = LEADER.pose() if ctrl.name == "C3" else LEADER
-        mem = ctrl.step(0.99, OWN, lead, SP, ctrl.reset()).memory
+    for ctrl in (FeedbackLinearizationController(), SlidingModeController()):
         step = ctrl.step
         out[f"{ctrl.name} step()"] = per_call_ns(
-            lambda step=step, lead=lead, mem=mem: step(1.0, OWN, lead, SP, mem), n, repeats
+            lambda step=step: step(1.0, OWN, LEADER, SP, None), n, repeats
         )
+    out["C3 step()"] = bench_c3(n, repeats)
     return out
+
+
+def bench_c3(n: int, repeats: int) -> tuple[float, float]:
+    """C3 as it runs: a new leader pose every step, one control period old (so the α-β
+    tracker updates and the leader is extrapolated to the follower's time, each step)."""
+    ctrl = RobustController()
+    dt = 0.01
+    own_at, pose_at = [], []
+    for k in range(n + 3):
+        t = 1.0 + k * dt
+        own_at.append(dataclasses.replace(OWN, t_s=t, north_m=OWN.north_m - 17.5 * k * dt))
+        pose_at.append(
+            Pose(t - dt, LEADER.north_m - 17.5 * k * dt, LEADER.east_m, LEADER.alt_m,
+                 LEADER.heading_rad + 0.1 * k * dt)
+        )  # fmt: skip
+    warm = ctrl.reset()
+    for k in range(3):
+        warm = ctrl.step(own_at[k].t_s, own_at[k], pose_at[k], SP, warm).memory
+    pairs = list(zip(own_at[3:], pose_at[3:], strict=True))
+    step = ctrl.step
+    batches = []
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            mem = warm
+            t0 = time.perf_counter_ns()
+            for own, pose in pairs:
+                mem = step(1.0, own, pose, SP, mem).memory
+            batches.append((time.perf_counter_ns() - t0) / n)
+    finally:
+        gc.enable()
+    return statistics.median(batches), min(batches)
 
 
 def bench_hold(n: int, repeats: int) -> dict[str, tuple[float, float]]:

@@ -7,8 +7,9 @@ differences."""
 from __future__ import annotations
 
 import math
+from math import atan2, cos, fmod, pi, sin, sqrt
 
-from uavform.types import wrap_2pi, wrap_pi
+from uavform.types import TWO_PI
 
 
 def relative_polar(
@@ -26,9 +27,17 @@ def relative_polar(
     must round it exactly as this does (formation distances cannot overflow)."""
     dn = leader_north_m - north_m
     de = leader_east_m - east_m
-    eta = wrap_2pi(math.pi + math.atan2(de, dn) - leader_heading_rad)
-    gamma = wrap_pi(leader_heading_rad + eta - heading_rad)
-    return math.sqrt(dn * dn + de * de), eta, gamma
+    # η = wrap_2pi(π + atan2(Δe, Δn) − ψ_j), γ = wrap_pi(ψ_j + η − ψ_k): the two wraps
+    # written out (their arithmetic exactly; this runs on every controller step)
+    eta = fmod(pi + atan2(de, dn) - leader_heading_rad, TWO_PI)
+    if eta < 0.0:
+        eta += TWO_PI
+    if eta >= TWO_PI:
+        eta = 0.0
+    gamma = fmod(leader_heading_rad + eta - heading_rad + pi, TWO_PI)
+    if gamma <= 0.0:
+        gamma += TWO_PI
+    return sqrt(dn * dn + de * de), eta, gamma - pi
 
 
 def formation_rates(
@@ -37,8 +46,8 @@ def formation_rates(
     """Ḟ = [l̇, η̇] of (4.9): l̇ = V_k cos γ − V_j cos η,
     η̇ = (V_j sin η − V_k sin γ) / l − ω_j."""
     return (
-        v * math.cos(gamma) - vj * math.cos(eta),
-        (vj * math.sin(eta) - v * math.sin(gamma)) / l - wj,
+        v * cos(gamma) - vj * cos(eta),
+        (vj * sin(eta) - v * sin(gamma)) / l - wj,
     )
 
 

@@ -12,36 +12,38 @@ the edges — configuration, messages, users — not on every step).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, fields
 from enum import Enum
-from typing import Any
+from math import fmod, pi
 
 from uavform.errors import InvalidValueError
 
 TWO_PI = 2.0 * math.pi
 
-_new = object.__new__
 
-
-def slot_setters(cls: type) -> tuple[Callable[[Any, Any], None], ...]:
-    """The stores of a slots dataclass's fields, in field order, for ``_trusted``
-    constructors: a frozen class refuses ``setattr`` and its own ``__init__`` goes around
-    that with ``object.__setattr__``; the slot's own ``__set__`` is the same store, direct."""
-    return tuple(getattr(cls, f.name).__set__ for f in fields(cls))
+def fill_class(cls: type) -> type:
+    """A plain class with exactly the slots of the frozen slots dataclass ``cls``, for
+    ``_trusted`` constructors: they fill one with ordinary attribute stores and then make it
+    a ``cls`` (``obj.__class__ = cls``; Python checks the two layouts are the same).  The
+    frozen class's own ``__init__`` stores through ``object.__setattr__``, field by field,
+    which costs several times more on the per-step paths (issue 11)."""
+    slots = tuple(getattr(cls, "__slots__", ()))
+    if slots != tuple(f.name for f in fields(cls)):
+        raise TypeError(f"{cls.__name__}: slots {slots} are not its fields (slots=True)")
+    return type(f"_{cls.__name__}Fill", (), {"__slots__": slots})
 
 
 def wrap_pi(angle_rad: float) -> float:
     """Wrap an angle to (-π, π]."""
-    a = math.fmod(angle_rad + math.pi, TWO_PI)
+    a = fmod(angle_rad + pi, TWO_PI)
     if a <= 0.0:
         a += TWO_PI
-    return a - math.pi
+    return a - pi
 
 
 def wrap_2pi(angle_rad: float) -> float:
     """Wrap an angle to [0, 2π)."""
-    a = math.fmod(angle_rad, TWO_PI)
+    a = fmod(angle_rad, TWO_PI)
     if a < 0.0:
         a += TWO_PI
     return 0.0 if a >= TWO_PI else a
@@ -128,14 +130,14 @@ class Pose:
         cls, t_s: float, north_m: float, east_m: float, alt_m: float, heading_rad: float
     ) -> Pose:
         """A Pose of values known finite, without the checks (hot paths)."""
-        s0, s1, s2, s3, s4 = _POSE_SET
-        p = _new(cls)
-        s0(p, t_s)
-        s1(p, north_m)
-        s2(p, east_m)
-        s3(p, alt_m)
-        s4(p, heading_rad)
-        return p
+        p = _PoseFill()
+        p.t_s = t_s
+        p.north_m = north_m
+        p.east_m = east_m
+        p.alt_m = alt_m
+        p.heading_rad = heading_rad
+        p.__class__ = Pose
+        return p  # type: ignore[return-value]
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,19 +192,19 @@ class VehicleState:
         turn_accel_rad_s2: float,
     ) -> VehicleState:
         """A state of values known finite, without the checks (hot paths; every field)."""
-        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = _STATE_SET
-        s = _new(cls)
-        s0(s, t_s)
-        s1(s, north_m)
-        s2(s, east_m)
-        s3(s, alt_m)
-        s4(s, heading_rad)
-        s5(s, speed_mps)
-        s6(s, turn_rate_rad_s)
-        s7(s, climb_rate_mps)
-        s8(s, speed_rate_mps2)
-        s9(s, turn_accel_rad_s2)
-        return s
+        s = _StateFill()
+        s.t_s = t_s
+        s.north_m = north_m
+        s.east_m = east_m
+        s.alt_m = alt_m
+        s.heading_rad = heading_rad
+        s.speed_mps = speed_mps
+        s.turn_rate_rad_s = turn_rate_rad_s
+        s.climb_rate_mps = climb_rate_mps
+        s.speed_rate_mps2 = speed_rate_mps2
+        s.turn_accel_rad_s2 = turn_accel_rad_s2
+        s.__class__ = VehicleState
+        return s  # type: ignore[return-value]
 
     def pose(self) -> Pose:
         return Pose._trusted(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad)
@@ -223,17 +225,17 @@ class HoldCommand:
     @classmethod
     def _trusted(cls, speed_mps: float, turn_rate_rad_s: float, alt_m: float) -> HoldCommand:
         """A command of values known finite, without the checks (hot paths)."""
-        s0, s1, s2 = _COMMAND_SET
-        c = _new(cls)
-        s0(c, speed_mps)
-        s1(c, turn_rate_rad_s)
-        s2(c, alt_m)
-        return c
+        c = _CommandFill()
+        c.speed_mps = speed_mps
+        c.turn_rate_rad_s = turn_rate_rad_s
+        c.alt_m = alt_m
+        c.__class__ = HoldCommand
+        return c  # type: ignore[return-value]
 
 
-_POSE_SET = slot_setters(Pose)
-_STATE_SET = slot_setters(VehicleState)
-_COMMAND_SET = slot_setters(HoldCommand)
+_PoseFill = fill_class(Pose)
+_StateFill = fill_class(VehicleState)
+_CommandFill = fill_class(HoldCommand)
 
 
 @dataclass(frozen=True, slots=True)

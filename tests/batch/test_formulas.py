@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 
 from uavform.batch import formulas as F
-from uavform.controllers._formation import Switching, g_solve, s_terms, sliding_terms
+from uavform.controllers._formation import (
+    Switching,
+    g_solve,
+    s_terms,
+    sliding_terms,
+    vk_squared_term,
+)
 from uavform.governor import approach
-from uavform.kinematics import arc_displacement, relative_polar
+from uavform.kinematics import arc_displacement, formation_rates, relative_polar
 from uavform.shaping import _toward
 from uavform.types import wrap_2pi, wrap_pi
 
@@ -50,8 +56,10 @@ def test_formation_terms_and_inverse():
             _floats(-0.2, 0.2)]  # fmt: skip
     for args in zip(*cols, strict=True):
         assert F.s_terms(*args) == s_terms(*args)
-        assert F.sliding_terms(*args) == sliding_terms(*args)
-        l, _, gam, v = args[:4]
+        l, eta, gam, v, vj, wj = args[:6]
+        rates = formation_rates(l, eta, gam, v, vj, wj)
+        assert F.sliding_terms(*args, *rates) == sliding_terms(*args, *rates)
+        assert F.vk_squared_term(l, gam) == vk_squared_term(l, gam)
         if abs(v) > 0.1:
             assert F.g_solve(l, gam, v, args[4], args[5]) == g_solve(l, gam, v, args[4], args[5])
 

@@ -301,6 +301,44 @@ def test_error_dynamics_4_12_to_4_14(states: States, fd: tuple[np.ndarray, np.nd
     _close(model[1], e_ddot[1], scale[1], "(4.12) ë2 = g u - s2")
 
 
+def _named_rates(states: States, i: int) -> dict[str, float]:
+    """Ḟ = (l̇, η̇) of state i as sliding_terms takes them ((4.9), checked above)."""
+    ldot, etadot = formation_rates(**_rate_args(states, i))
+    return {"ldot": ldot, "etadot": etadot}
+
+
+def _s_terms_as_printed(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
+    """(4.13) term by term as the thesis prints it (s_terms computes it factored)."""
+    sg, se, ce = math.sin(gamma), math.sin(eta), math.cos(eta)
+    s1 = (
+        v * v * sg * sg / l
+        + vj * vj * se * se / l
+        - vj_dot * ce
+        - vj * se * wj
+        - 2.0 * vj * v * sg * se / l
+    )
+    s2 = (
+        -2.0 * vj * v * math.sin(gamma + eta) / l**2
+        + vj * vj * math.sin(2.0 * eta) / l**2
+        + v * v * math.sin(2.0 * gamma) / l**2
+        + vj_dot * se / l
+        - vj * wj * ce / l
+        - wj_dot
+    )
+    return s1, s2
+
+
+def test_s_terms_factored_form_is_the_printed_4_13(states: States) -> None:
+    """The factored S (d = V_k sin γ − V_j sin η, l̇) equals the thesis' printed (4.13) to
+    rounding, relative to the size of the printed form's terms."""
+    got = np.array([s_terms(**states.args(i)) for i in range(len(states))]).T
+    printed = np.array([_s_terms_as_printed(**states.args(i)) for i in range(len(states))]).T
+    scale = _scale2(states)
+    for row in range(2):
+        assert np.all(np.abs(got[row] - printed[row]) <= 1e-12 * scale[row]), f"s{row + 1}"
+    assert (np.abs(printed) > 1e-9 * scale).mean() > 0.5  # not comparing zeros
+
+
 def test_new_input_is_speed_rate_and_turn_rate(states: States) -> None:
     """ë is affine in (V̇_k, ω_k) with coefficient columns g(·)[:, 0], g(·)[:, 1], and does
     not depend on ω̇_k at all: the dynamic extension's input is [V̇_k, ω_k] (a dot on V)."""
@@ -342,7 +380,9 @@ def test_g_solve_inverts_g_and_det(states: States) -> None:
 
 def test_sliding_decomposition_4_21(states: States, fd: tuple[np.ndarray, np.ndarray]) -> None:
     _, fddot = fd
-    t_terms = np.array([sliding_terms(**states.args(i)) for i in range(len(states))]).T
+    t_terms = np.array(
+        [sliding_terms(**states.args(i), **_named_rates(states, i)) for i in range(len(states))]
+    ).T
     s = np.array([s_terms(**states.args(i)) for i in range(len(states))]).T
     model = t_terms + np.array([_g_times_u(states, i) for i in range(len(states))]).T
     scale = _scale2(states)

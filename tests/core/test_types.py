@@ -6,6 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from uavform.controllers.base import ControllerStep, Event, ExtendedInput
+from uavform.controllers.robust import LeaderTrack
 from uavform.errors import InvalidValueError
 from uavform.types import (
     NO_SATURATION,
@@ -16,6 +17,7 @@ from uavform.types import (
     Saturation,
     VehicleLimits,
     VehicleState,
+    fill_class,
     wrap_2pi,
     wrap_pi,
 )
@@ -120,6 +122,7 @@ def test_frozen():
         (Pose, (1.0, 150.0, 20.0, 900.0, 3.1)),
         (HoldCommand, (20.0, -0.1, 1000.0)),
         (ExtendedInput, (0.3, -0.2)),
+        (LeaderTrack, (1.0, 150.0, 20.0, 3.1, -17.0, 0.5, 0.1, 7)),
     ],
 )
 def test_trusted_constructors_build_equal_frozen_values(cls, values):
@@ -129,6 +132,20 @@ def test_trusted_constructors_build_equal_frozen_values(cls, values):
     assert type(fast) is cls
     with pytest.raises(AttributeError):
         setattr(fast, dataclasses.fields(cls)[0].name, 0.0)
+
+
+def test_fill_class_refuses_a_class_whose_slots_are_not_its_fields():
+    """fill_class builds the twin a _trusted constructor stores into; a layout it cannot
+    mirror field for field is refused up front (not a wrong object later)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class NoSlots:
+        a: float
+
+    with pytest.raises(TypeError, match="slots"):
+        fill_class(NoSlots)
+    twin = fill_class(Pose)
+    assert twin.__slots__ == tuple(f.name for f in dataclasses.fields(Pose))
 
 
 def test_trusted_controller_step_equals_the_constructor():

@@ -13,6 +13,8 @@ import numpy as np
 from uavform.batch._jit import jit
 from uavform.controllers._formation import g_solve as _g_solve
 from uavform.controllers._formation import s_terms as _s_terms
+from uavform.controllers._formation import sliding_terms as _sliding_terms
+from uavform.controllers._formation import vk_squared_term as _vk_squared_term
 from uavform.kinematics import arc_displacement
 
 TWO_PI = 2.0 * math.pi
@@ -22,6 +24,8 @@ TWO_PI = 2.0 * math.pi
 arc = jit(arc_displacement)  # (4.2)
 g_solve = jit(_g_solve)  # u = g⁻¹(·) w of (4.12)
 s_terms = jit(_s_terms)  # S of (4.13)
+sliding_terms = jit(_sliding_terms)  # T of (4.21)
+vk_squared_term = jit(_vk_squared_term)  # the V_k² term of (4.30)
 
 
 @jit
@@ -73,31 +77,6 @@ def polar(ln, le, lpsi, n, e, psi):
     eta = wrap_2pi(math.pi + math.atan2(de, dn) - lpsi)
     gamma = wrap_pi(lpsi + eta - psi)
     return math.sqrt(dn * dn + de * de), eta, gamma
-
-
-@jit
-def sliding_terms(l, eta, gamma, v, vj, wj, vj_dot, wj_dot):
-    """The leader- and V_k-dependent part of (4.21) (_formation.sliding_terms)."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    ldot = v * math.cos(gamma) - vj * math.cos(eta)
-    etadot = (vj * math.sin(eta) - v * math.sin(gamma)) / l - wj
-    d0, d1 = -sg, -cg / l
-    l0, l1 = 0.0, sg / (l * l)
-    g20, g21 = -ce, se / l
-    gd0, gd1 = se * etadot, ce * etadot / l - se * ldot / (l * l)
-    g30, g31 = 0.0, -1.0
-    t0 = (
-        -((d0 * etadot + l0 * ldot) * v)
-        + (-gd0 * vj - d0 * v * wj)
-        + (-g20 * vj_dot - g30 * wj_dot)
-    )
-    t1 = (
-        -((d1 * etadot + l1 * ldot) * v)
-        + (-gd1 * vj - d1 * v * wj)
-        + (-g21 * vj_dot - g31 * wj_dot)
-    )
-    return t0, t1
 
 
 @jit

@@ -35,6 +35,7 @@ from uavform.batch.formulas import (
     step_position,
     switch,
     toward,
+    vk_squared_term,
     wrap_pi,
 )
 
@@ -400,7 +401,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         w1 = -sp_la + s1 - k1 * ed1 - e1
         w2 = -sp_ba + s2 - k2 * ed2 - e2
     elif ctype == 2:  # C2 (4.24)
-        t1, t2 = sliding_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
+        t1, t2 = sliding_terms(l, eta, gam, v, vj, wj, lvdot, lwdot, ldot, etadot)
         r1 = ed1 + k1 * e1
         r2 = ed2 + k2 * e2
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
@@ -409,8 +410,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         w1 = -sp_la - t1 - k1 * ed1 - phi1
         w2 = -sp_ba - t2 - k2 * ed2 - phi2
     else:  # C3 (4.30)
-        sgm, cgm = math.sin(gam), math.cos(gam)
-        q1, q2 = sgm * sgm / l, 2.0 * cgm * sgm / (l * l)
+        q1, q2 = vk_squared_term(l, gam)
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
         w1 = (
             -sp_la + q1 * v * v - 2.0 * k1 * ed1 - k1 * k1 * e1

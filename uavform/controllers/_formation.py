@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from math import atan, cos, sin
 from typing import NamedTuple
 
 from uavform.controllers.base import Event
@@ -35,11 +36,15 @@ class Switching(Enum):
     SATURATION = "saturation"  # clip(x / width, -1, 1): a boundary layer of half-width ``width``
 
     def apply(self, x: float, width: float) -> float:
-        if self is Switching.ARCTAN:
-            return math.atan(x / width)
-        if self is Switching.SATURATION:
+        # the members through module names: ``Switching.ARCTAN`` is a slow class lookup
+        if self is _ARCTAN:
+            return atan(x / width)
+        if self is _SATURATION:
             return min(max(x / width, -1.0), 1.0)
         return (x > 0.0) - (x < 0.0)
+
+
+_ARCTAN, _SATURATION = Switching.ARCTAN, Switching.SATURATION
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,13 +98,17 @@ def measure(
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    l, eta, gamma, v, e1, e2, *_, events = error_state(own, leader, sp, guards, 0.0, 0.0)
+    l, eta, gamma, v, e1, e2, *_, events = error_state(
+        own, leader.north_m, leader.east_m, leader.heading_rad, sp, guards, 0.0, 0.0
+    )
     return Measurement(l, eta, gamma, v, e1, e2, events)
 
 
 def error_state(
     own: VehicleState,
-    leader: Pose | VehicleState,
+    leader_north_m: float,
+    leader_east_m: float,
+    leader_heading_rad: float,
     sp: FormationSetpoint,
     guards: Guards,
     leader_speed_mps: float,
@@ -107,9 +116,10 @@ def error_state(
 ) -> ErrorState:
     """The shared preamble of C1 (4.15), C2 (4.24) and C3 (4.30): :func:`measure`, then
     Ḟ of (4.9) with the leader's (V_j, ω_j) — its own for C1/C2, the tracker's estimate
-    for C3 — and ė = Ḟ^d − Ḟ (Ḟ too: C2's (4.21) uses it)."""
+    for C3 — and ė = Ḟ^d − Ḟ (Ḟ too: C2's (4.21) uses it).  The leader's pose comes as
+    numbers: C3 extrapolates its tracker's, without building a Pose each step."""
     l_true, eta, gamma = relative_polar(
-        leader.north_m, leader.east_m, leader.heading_rad,
+        leader_north_m, leader_east_m, leader_heading_rad,
         own.north_m, own.east_m, own.heading_rad,
     )  # fmt: skip
     l = l_true
@@ -135,43 +145,41 @@ def error_state(
 def s_terms(
     l: float, eta: float, gamma: float, v: float, vj: float, wj: float, vj_dot: float, wj_dot: float
 ) -> tuple[float, float]:
-    """S = [s1, s2] of (4.13), written as the thesis prints it."""
-    sg = math.sin(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    s1 = (
-        v * v * sg * sg / l
-        + vj * vj * se * se / l
-        - vj_dot * ce
-        - vj * se * wj
-        - 2.0 * vj * v * sg * se / l
-    )
-    l2 = l * l
-    s2 = (
-        -2.0 * vj * v * math.sin(gamma + eta) / l2
-        + vj * vj * math.sin(2.0 * eta) / l2
-        + v * v * math.sin(2.0 * gamma) / l2
-        + vj_dot * se / l
-        - vj * wj * ce / l
-        - wj_dot
-    )
+    """S = [s1, s2] of (4.13).  The thesis prints
+
+        s1 = V_k² sin²γ / l + V_j² sin²η / l − V̇_j cos η − V_j sin η ω_j − 2 V_j V_k sin γ sin η / l
+        s2 = (−2 V_j V_k sin(γ + η) + V_j² sin 2η + V_k² sin 2γ) / l² + V̇_j sin η / l
+             − V_j ω_j cos η / l − ω̇_j
+
+    which, with d = V_k sin γ − V_j sin η (= −l (η̇ + ω_j)) and l̇ = V_k cos γ − V_j cos η
+    of (4.9), is computed here as s1 = d² / l − V̇_j cos η − V_j ω_j sin η and
+    s2 = 2 d l̇ / l² + (V̇_j sin η − V_j ω_j cos η) / l − ω̇_j: four trigonometric calls
+    instead of seven and half the flops, without the printed form's cancellation of
+    large terms (tests/core/test_derivations.py holds the two forms together)."""
+    sg, cg = sin(gamma), cos(gamma)
+    se, ce = sin(eta), cos(eta)
+    d = v * sg - vj * se
+    ldot = v * cg - vj * ce
+    s1 = d * d / l - vj_dot * ce - vj * wj * se
+    s2 = 2.0 * d * ldot / (l * l) + (vj_dot * se - vj * wj * ce) / l - wj_dot
     return s1, s2
 
 
 def g_matrix(l: float, gamma: float, v: float) -> tuple[tuple[float, float], tuple[float, float]]:
     """The input matrix g(·) of (4.12)/(4.14)."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
+    sg, cg = sin(gamma), cos(gamma)
     return ((-cg, -v * sg), (sg / l, -v * cg / l))
 
 
 def g_solve(l: float, gamma: float, v: float, w1: float, w2: float) -> tuple[float, float]:
     """u = g⁻¹(·) w, using the closed-form inverse (det g = V_k / l)."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
+    sg, cg = sin(gamma), cos(gamma)
     return (-cg * w1 + l * sg * w2, (-sg * w1 - l * cg * w2) / v)
 
 
 def vk_squared_term(l: float, gamma: float) -> tuple[float, float]:
     """The coefficient of V_k² in (4.29)/(4.30): [sin²γ / l, 2 cos γ sin γ / l²]."""
-    sg, cg = math.sin(gamma), math.cos(gamma)
+    sg, cg = sin(gamma), cos(gamma)
     return (sg * sg / l, 2.0 * cg * sg / (l * l))
 
 
@@ -184,32 +192,22 @@ def sliding_terms(
     wj: float,
     vj_dot: float,
     wj_dot: float,
-    rates: tuple[float, float] | None = None,
+    ldot: float,
+    etadot: float,
 ) -> tuple[float, float]:
     """The leader- and V_k-dependent part of (4.21) in the thesis' decomposition:
 
         -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1(·) ϖ_j + f2(·) ϖ̇_j     (= -S of (4.14))
 
     with g1 = [cos γ, -sin γ / l] (4.18), g2 = [-cos η, sin η / l] (4.19), g3 = [0, -1] (4.20),
-    f1 = [-ġ2, -∂g1/∂γ V_k], f2 = [-g2, -g3], ϖ_j = [V_j, ω_j].  ``rates``: Ḟ = (l̇, η̇) of
-    (4.9) at these arguments if the caller has it (:func:`error_state`), else computed.
-    """
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    se, ce = math.sin(eta), math.cos(eta)
-    ldot, etadot = formation_rates(l, eta, gamma, v, vj, wj) if rates is None else rates
-    # the two rows of -[∂g1/∂γ η̇ + ∂g1/∂l l̇] V_k + f1 ϖ_j + f2 ϖ̇_j written out, in the
-    # order of the general form (the zero entries of ∂g1/∂l and g3 in the first row are kept
-    # as products: the same rounding and signed zeros)
-    dg1_dgamma_2, dg1_dl_2 = -cg / l, sg / (l * l)
-    g2_dot_2 = ce * etadot / l - se * ldot / (l * l)
-    t1 = (
-        -((-sg * etadot + 0.0 * ldot) * v)
-        + (-(se * etadot) * vj + sg * v * wj)
-        + (ce * vj_dot - 0.0 * wj_dot)
-    )
-    t2 = (
-        -((dg1_dgamma_2 * etadot + dg1_dl_2 * ldot) * v)
-        + (-g2_dot_2 * vj - dg1_dgamma_2 * v * wj)
-        + (-(se / l) * vj_dot + wj_dot)
-    )
+    f1 = [-ġ2, -∂g1/∂γ V_k], f2 = [-g2, -g3], ϖ_j = [V_j, ω_j]; ``ldot``, ``etadot``: Ḟ of
+    (4.9) at these arguments (:func:`error_state` has them).  Row by row, the three terms
+    are [sin γ η̇ V_k, (cos γ η̇ / l − sin γ l̇ / l²) V_k], [−sin η η̇ V_j + sin γ V_k ω_j,
+    −(cos η η̇ / l − sin η l̇ / l²) V_j + cos γ V_k ω_j / l] and [cos η V̇_j,
+    −sin η V̇_j / l + ω̇_j]; summed, with the 1/l and 1/l² of the second row taken out."""
+    sg, cg = sin(gamma), cos(gamma)
+    se, ce = sin(eta), cos(eta)
+    t1 = sg * etadot * v - se * etadot * vj + sg * v * wj + ce * vj_dot
+    row2 = cg * etadot * v - ce * etadot * vj + cg * v * wj - se * vj_dot
+    t2 = (row2 + (se * vj - sg * v) * ldot / l) / l + wj_dot
     return t1, t2

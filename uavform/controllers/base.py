@@ -23,9 +23,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
-from uavform.types import Pose, VehicleState, all_finite, require_finite, slot_setters
-
-_new = object.__new__
+from uavform.types import Pose, VehicleState, all_finite, fill_class, require_finite
 
 
 class OutputKind(Enum):
@@ -52,11 +50,11 @@ class ExtendedInput:
     @classmethod
     def _trusted(cls, speed_rate_mps2: float, turn_rate_rad_s: float) -> ExtendedInput:
         """An input of values known finite, without the checks (hot paths)."""
-        s0, s1 = _EXTENDED_SET
-        u = _new(cls)
-        s0(u, speed_rate_mps2)
-        s1(u, turn_rate_rad_s)
-        return u
+        u = _ExtendedFill()
+        u.speed_rate_mps2 = speed_rate_mps2
+        u.turn_rate_rad_s = turn_rate_rad_s
+        u.__class__ = ExtendedInput
+        return u  # type: ignore[return-value]
 
     def as_tuple(self) -> tuple[float, float]:
         return (self.speed_rate_mps2, self.turn_rate_rad_s)
@@ -110,18 +108,18 @@ class ControllerStep:
         info: dict[str, float],
     ) -> ControllerStep:
         """A step without a plan, built directly (the per-step path of C1-C3)."""
-        s0, s1, s2, s3, s4 = _STEP_SET
-        r = _new(cls)
-        s0(r, output)
-        s1(r, memory)
-        s2(r, events)
-        s3(r, info)
-        s4(r, ())
-        return r
+        r = _StepFill()
+        r.output = output
+        r.memory = memory
+        r.events = events
+        r.info = info
+        r.plan = ()
+        r.__class__ = ControllerStep
+        return r  # type: ignore[return-value]
 
 
-_EXTENDED_SET = slot_setters(ExtendedInput)
-_STEP_SET = slot_setters(ControllerStep)
+_ExtendedFill = fill_class(ExtendedInput)
+_StepFill = fill_class(ControllerStep)
 
 
 @dataclass(frozen=True, slots=True)

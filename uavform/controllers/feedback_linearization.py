@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -19,6 +18,8 @@ from uavform.controllers.base import (
     ExtendedInput,
     OutputKind,
     SettingsController,
+    _ExtendedFill,
+    _StepFill,
 )
 from uavform.types import FormationSetpoint, VehicleState
 
@@ -63,7 +64,7 @@ class FeedbackLinearizationController(SettingsController):
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
         l, eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
-            own, leader, setpoint, st.guards, vj, wj
+            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
         )
         s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)
         w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
@@ -81,14 +82,21 @@ def finish(
     memory: object = None,
 ) -> ControllerStep:
     """Package u_k; a non-finite output (impossible with the guards, kept as a last line of
-    defence) becomes zero and is reported."""
+    defence) becomes zero and is reported.  Builds the step as ``ControllerStep._trusted``
+    and ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
     u1, u2 = u
-    if not (math.isfinite(u1) and math.isfinite(u2)):
+    if not (u1 - u1 == 0.0 and u2 - u2 == 0.0):  # x - x is 0 exactly when x is finite
         u1 = u2 = 0.0
         events = events | {Event.NONFINITE_OUTPUT}
-    return ControllerStep._trusted(
-        ExtendedInput._trusted(u1, u2),
-        memory,
-        events,
-        {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2},
-    )
+    out = _ExtendedFill()
+    out.speed_rate_mps2 = u1
+    out.turn_rate_rad_s = u2
+    out.__class__ = ExtendedInput
+    step = _StepFill()
+    step.output = out
+    step.memory = memory
+    step.events = events
+    step.info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2}
+    step.plan = ()
+    step.__class__ = ControllerStep
+    return step  # type: ignore[return-value]

@@ -24,7 +24,7 @@ from uavform.controllers._formation import (
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, Pose, VehicleState, wrap_pi
+from uavform.types import FormationSetpoint, Pose, VehicleState, fill_class, wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +55,31 @@ class LeaderTrack:
     turn_rate_rad_s: float
     samples: int
 
+    @classmethod
+    def _trusted(
+        cls,
+        t_s: float,
+        north_m: float,
+        east_m: float,
+        heading_rad: float,
+        vel_north_mps: float,
+        vel_east_mps: float,
+        turn_rate_rad_s: float,
+        samples: int,
+    ) -> LeaderTrack:
+        """The same value as the constructor, built directly (one per leader sample)."""
+        m = _TrackFill()
+        m.t_s = t_s
+        m.north_m = north_m
+        m.east_m = east_m
+        m.heading_rad = heading_rad
+        m.vel_north_mps = vel_north_mps
+        m.vel_east_mps = vel_east_mps
+        m.turn_rate_rad_s = turn_rate_rad_s
+        m.samples = samples
+        m.__class__ = LeaderTrack
+        return m  # type: ignore[return-value]
+
     @property
     def speed_mps(self) -> float:
         """Signed speed along the heading (negative: reversing)."""
@@ -63,12 +88,17 @@ class LeaderTrack:
         )
 
 
+_TrackFill = fill_class(LeaderTrack)
+
+
 def track_leader(
     memory: LeaderTrack | None, pose: Pose, settings: LeaderTrackerSettings
 ) -> LeaderTrack:
     """One α-β update with a new leader pose (a repeated/stale sample only predicts)."""
     if memory is None:
-        return LeaderTrack(pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, 0.0, 0.0, 0.0, 1)
+        return LeaderTrack._trusted(
+            pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, 0.0, 0.0, 0.0, 1
+        )
     dt = pose.t_s - memory.t_s
     if dt <= 0.0:
         return memory
@@ -81,8 +111,10 @@ def track_leader(
         vn = (pose.north_m - memory.north_m) / dt
         ve = (pose.east_m - memory.east_m) / dt
         w = wrap_pi(pose.heading_rad - memory.heading_rad) / dt
-        return LeaderTrack(pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, vn, ve, w, 2)
-    return LeaderTrack(
+        return LeaderTrack._trusted(
+            pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, vn, ve, w, 2
+        )
+    return LeaderTrack._trusted(
         pose.t_s,
         pn + a * rn,
         pe + a * re,
@@ -143,17 +175,14 @@ class RobustController(SettingsController):
         st = self.settings
         track = track_leader(memory, leader, st.tracker)
         lead_t = own.t_s - track.t_s  # extrapolate the leader to our sample time
+        lead_n, lead_e, lead_psi = leader.north_m, leader.east_m, leader.heading_rad
         if lead_t > 0.0:
-            leader = Pose(
-                own.t_s,
-                track.north_m + track.vel_north_mps * lead_t,
-                track.east_m + track.vel_east_mps * lead_t,
-                leader.alt_m,
-                track.heading_rad + track.turn_rate_rad_s * lead_t,
-            )
+            lead_n = track.north_m + track.vel_north_mps * lead_t
+            lead_e = track.east_m + track.vel_east_mps * lead_t
+            lead_psi = track.heading_rad + track.turn_rate_rad_s * lead_t
         vj = track.speed_mps
         l, _eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
-            own, leader, setpoint, st.guards, vj, track.turn_rate_rad_s
+            own, lead_n, lead_e, lead_psi, setpoint, st.guards, vj, track.turn_rate_rad_s
         )
         q1, q2 = vk_squared_term(l, gam)
         sw, width = st.switching, st.switching_width

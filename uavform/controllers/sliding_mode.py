@@ -79,12 +79,11 @@ class SlidingModeController(SettingsController):
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
         l, eta, gam, v, e1, e2, ed1, ed2, ldot, etadot, events = error_state(
-            own, leader, setpoint, st.guards, vj, wj
+            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
         )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
         t1, t2 = sliding_terms(
-            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2,
-            (ldot, etadot),
+            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2, ldot, etadot
         )  # fmt: skip
         r1 = ed1 + st.k1 * e1
         r2 = ed2 + st.k2 * e2
