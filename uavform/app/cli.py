@@ -11,6 +11,8 @@
     uavform campaign CONFIG --runs N --vary KEY=DIST ...  (Monte-Carlo, uavform.app.campaign)
     uavform report thesis-tables     (Tables 6.1 and 6.2 reproduced beside the published)
     uavform identify CONFIG --vehicle ID [--out DIR] [--hold-s S]  (step test → profile.toml)
+    uavform tune CONFIG [--follower ID] [--profile FILE] [--margin-factor F] [--out DIR]
+                                     (margins against a profile, tuned gains; --tuned DIR)
 
 Exit codes: 0 success, 1 runtime failure, 2 bad input (one line naming the field, the
 value and what is allowed; no output directory is created).
@@ -38,6 +40,7 @@ from uavform.app.cli_support import (
     parse_speedup,
     run_keeping_log,
 )
+from uavform.app.cli_tune import add_tune_command, record_gains, tuned_overrides
 from uavform.app.outputs import OutputDir, log_rows, write_all
 from uavform.app.signals import Terminated, sigterm_as_interrupt
 from uavform.errors import InvalidValueError, UavformError
@@ -57,8 +60,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return EXIT_OK
     if not args.config:
         raise InvalidValueError("CONFIG", None, "a scenario file or bundled name (see --list)")
+    tuned = tuned_overrides(args)  # --tuned: the tuned gains as --set overrides
     if args.via != "lockstep":
-        return _simulate_via_mavlink(args)
+        return _simulate_via_mavlink(args, tuned)
     for opt, given in (
         ("--speedup", args.speedup is not None),
         ("--home", args.home is not None),
@@ -80,14 +84,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         log_rows(ticks, len(scenario.vehicles), scenario.dt_s, out),
     )  # fmt: skip
     wall = time.perf_counter() - t0
-    summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+    summary = write_all(
+        record_gains(result, tuned), out, plots=not args.no_plots, note=progress.note
+    )
     ratio = scenario.duration_s / wall if wall > 0 else float("inf")
     progress.note(f"{result.steps} steps in {wall:.3f} s ({ratio:.0f}x real time)")
     print(json.dumps({"out": str(out.path), **summary}, indent=2))
     return EXIT_OK
 
 
-def _simulate_via_mavlink(args: argparse.Namespace) -> int:
+def _simulate_via_mavlink(args: argparse.Namespace, tuned: dict | None = None) -> int:
     """``simulate CONFIG --via mavlink``: run, write log.csv / summary.json / PNGs."""
     from uavform.app import config
     from uavform.app.mavlink_run import MavlinkRunOptions, parse_home, run_mavlink
@@ -112,7 +118,9 @@ def _simulate_via_mavlink(args: argparse.Namespace) -> int:
         lambda rows, rec: run_mavlink(scenario, options, progress, progress.note, rows, rec),
     )
     wall = time.perf_counter() - t0
-    summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+    summary = write_all(
+        record_gains(result, tuned), out, plots=not args.no_plots, note=progress.note
+    )
     loop = result.extra["loop"]
     progress.note(
         f"{result.steps} ticks in {wall:.1f} s wall ({loop['clock']} clock, "
@@ -152,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. vehicles.wing.autopilot.tau_turn_s=0.8",
     )
     s.add_argument("--list", action="store_true", help="list the bundled scenarios")
+    s.add_argument(
+        "--tuned", metavar="DIR", help="fly the gains `uavform tune` wrote to DIR (its tune.json)"
+    )
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--quiet", action="store_true", help="no progress output")
     s.add_argument(
@@ -202,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_fleet_commands(sub)
     add_campaign_command(sub)
     add_identify_command(sub)
+    add_tune_command(sub)
 
     r = sub.add_parser("report", help="reproduce thesis tables")
     r.add_argument("which", choices=("thesis-tables",))

@@ -182,9 +182,11 @@ def _formation_change(spec: str) -> tuple[float, dict[str, tuple[float, float, f
 def _cmd_fly(args: argparse.Namespace) -> int:
     """``fly CONFIG``: the fleet as one agent process per vehicle over Zenoh."""
     from uavform.app import config
+    from uavform.app.cli_tune import record_gains, tuned_overrides
     from uavform.app.fly import FlyOptions, fleet_name, fly_result, run_fly
     from uavform.app.mavlink_run import parse_home
 
+    tuned = tuned_overrides(args)  # --tuned: the tuned gains as --set overrides (agents too)
     path = config.resolve(args.config)
     scenario = config.load(path, args.set or ())
     parse_home(args.home)  # checked here, passed on as given
@@ -226,7 +228,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             write_all(partial, out, plots=not args.no_plots)
             progress.note(f"{status}: the {len(rows)} rows logged are in {out.path}")
             raise
-        summary = write_all(result, out, plots=not args.no_plots, note=progress.note)
+        summary = write_all(
+            record_gains(result, tuned), out, plots=not args.no_plots, note=progress.note
+        )
     progress.note(f"{result.steps} ticks in {time.perf_counter() - t0:.1f} s wall")
     print(json.dumps({"out": str(out.path), **summary}, indent=2))
     return EXIT_OK
@@ -304,6 +308,7 @@ def add_fleet_commands(sub: Any) -> None:
     f.add_argument("config", help="scenario TOML file or bundled name")
     _add_run_arguments(f)
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.add_argument("--tuned", metavar="DIR", help="fly the gains `uavform tune` wrote to DIR")
     fl = f.add_argument_group("faults to inject (docs/zenoh.md)")
     fl.add_argument(
         "--link-fault", action="append", metavar="VEHICLE:SPEC",

@@ -1,0 +1,131 @@
+"""``uavform tune``: the table, tune.json and margins.png, exit codes; ``simulate --tuned``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from uavform.app import config
+from uavform.app.cli import main
+from uavform.app.outputs import RUN_MARKER
+
+REAL = str(config.CONFIG_ROOT / "profiles" / "arduplane_real_sitl.toml")
+
+
+@pytest.fixture(scope="module")
+def tuned_c1(tmp_path_factory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("tune") / "c1"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(
+            ["tune", "flight/arduplane_c1_turns", "--profile", REAL, "--points", "3",
+             "--out", str(out), "--quiet"]
+        )  # fmt: skip
+    assert rc == 0
+    return out, buf.getvalue()
+
+
+def test_tune_prints_the_table_and_writes_json_and_plot(tuned_c1) -> None:
+    out, stdout = tuned_c1
+    lines = stdout.splitlines()
+    assert "follower wing (C1)" in lines[0] and "turn 0.278 s" in lines[0]
+    hand = next(x for x in lines if x.startswith("hand "))
+    tuned = next(x for x in lines if x.startswith("tuned "))
+    assert "k1=1.000 k2=1.000" in hand  # the config's K = 1
+    assert tuned.rstrip().endswith("yes")
+    doc = json.loads((out / "tune.json").read_text())
+    assert doc["follower"] == "wing" and doc["controller"] == "C1"
+    assert doc["margin_factor"] == 2.0
+    assert doc["dead_time_s"]["turn_rate"] == pytest.approx(0.2777, abs=1e-3)
+    turn = doc["tuned"]["margins"][1]
+    assert turn["channel"] == "turn_rate"
+    assert turn["delay_margin_s"] >= 2.0 * turn["dead_time_s"]
+    assert doc["tuned"]["violations"] == []
+    assert doc["tuned_gains"] == doc["tuned"]["gains"]
+    assert set(doc["tuned_gains"]) == {"k1", "k2"}
+    assert doc["tuned"]["decay_rate_per_s"] >= doc["hand"]["decay_rate_per_s"]
+    assert (out / "margins.png").stat().st_size > 10_000
+    assert (out / RUN_MARKER).is_file()
+
+
+@pytest.mark.parametrize(
+    ("argv", "field", "allowed"),
+    [
+        (["flight/arduplane_c1_turns", "--follower", "nobody"], "--follower", "wing"),
+        (["thesis/ch5_dmpc_chain5", "--follower", "2"], "formation.2.controller.type", "C1 | C2"),
+        (["thesis/ch4_c2_turns"], "--profile", "hold.profile"),
+        (["flight/arduplane_c1_turns", "--margin-factor", "-1"], "--margin-factor", "> 0"),
+        (["flight/arduplane_c1_turns", "--points", "1"], "--points", "[3, 25]"),
+        (["flight/arduplane_c1_turns", "--profile", "/nonexistent.toml"], "--profile", "readable"),
+        (
+            [
+                "flight/arduplane_c1_turns",
+                "--profile",
+                REAL,
+                "--margin-factor",
+                "4",
+                "--points",
+                "3",
+            ],
+            "turn_rate.delay_margin_s",
+            "4 × the identified dead time",
+        ),
+    ],
+)
+def test_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, field, allowed) -> None:
+    out = tmp_path / "t"
+    assert main(["tune", *argv, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"uavform: error: {field}: ")
+    assert allowed in err[0]
+    assert not out.exists()
+
+
+def test_infeasible_prints_the_hand_gains_first(tmp_path, capsys) -> None:
+    argv = ["tune", "flight/arduplane_c3_turns", "--profile", REAL, "--margin-factor", "4",
+            "--points", "3", "--out", str(tmp_path / "t"), "--quiet"]  # fmt: skip
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    hand = next(x for x in captured.out.splitlines() if x.startswith("hand "))
+    assert "turn_rate.delay_margin_s" in hand
+    assert "turn_rate.delay_margin_s" in captured.err
+
+
+def _simulate(out: Path, *extra: str) -> dict:
+    argv = ["simulate", "flight/arduplane_c1_turns", "--set", "scenario.duration_s=60",
+            "--no-plots", "--quiet", "--out", str(out), *extra]  # fmt: skip
+    assert main(argv) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_simulate_tuned_flies_and_records_the_gains(tuned_c1, tmp_path, capsys) -> None:
+    tune_dir, _ = tuned_c1
+    gains = json.loads((tune_dir / "tune.json").read_text())["tuned_gains"]
+    assert gains != {"k1": 1.0, "k2": 1.0}
+    tuned = _simulate(tmp_path / "tuned", "--tuned", str(tune_dir))
+    hand = _simulate(tmp_path / "hand")
+    capsys.readouterr()
+    assert tuned["gains"] == "tuned"
+    assert tuned["tuned_gains"] == {"wing": gains}
+    assert tuned["tune_file"].endswith("tune.json")
+    assert "gains" not in hand
+    # the gains changed the flight
+    key = "rms_range_error_m"
+    assert tuned["followers"]["wing"][key] != hand["followers"]["wing"][key]
+
+
+def test_tuned_gains_of_another_controller_are_refused(tuned_c1, tmp_path, capsys) -> None:
+    tune_dir, _ = tuned_c1
+    argv = ["simulate", "flight/arduplane_c2_turns", "--tuned", str(tune_dir), "--quiet",
+            "--out", str(tmp_path / "s")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--tuned" in err and "wing flies C2 here" in err
+    assert main(["simulate", "flight/arduplane_c1_turns", "--tuned", str(tmp_path)]) == 2
+    assert "a `uavform tune` output directory" in capsys.readouterr().err
