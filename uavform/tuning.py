@@ -90,6 +90,14 @@ class TuneProblem:
         _, settings_cls = registry.lookup(self.controller, "controller")
         if not isinstance(self.settings, settings_cls):
             raise InvalidValueError("settings", self.settings, f"a {settings_cls.__name__}")
+        for name, cls in (
+            ("setpoint", FormationSetpoint),
+            ("profile", VehicleProfile),
+            ("hold", HoldMappingSettings),
+            ("limits", VehicleLimits),
+        ):
+            if not isinstance(getattr(self, name), cls):
+                raise InvalidValueError(name, getattr(self, name), f"a {cls.__name__}")
         if getattr(self.settings, "switching", None) is Switching.SIGN:
             raise InvalidValueError(
                 "settings.switching", "sign", "arctan | saturation (sgn has no linear part)"
@@ -148,7 +156,9 @@ class Demands:
 @dataclass(frozen=True, slots=True)
 class Analysis:
     """The linearised loop of one set of gains: ``stable`` with the identified dead times,
-    the margins per channel, the demands, the design decay rate of the error dynamics
+    the margins per channel (loop at a time), ``dead_time_factor`` the largest factor on
+    both channels' dead times at once the loop tolerates (:func:`dead_time_factor_margin`;
+    kept >= ``margin_factor``), the demands, the design decay rate of the error dynamics
     (the slowest pole of (4.16) / (4.27) / (4.31) with ideal channels: what "fast" means
     here) and the equilibrium's offset from the slot (e1, e2) = (m, rad)."""
 
@@ -156,6 +166,8 @@ class Analysis:
     gains: dict[str, float]
     stable: bool
     margins: tuple[ChannelMargin, ChannelMargin]
+    dead_time_factor: float
+    margin_factor: float
     demands: Demands
     decay_rate_per_s: float
     equilibrium_error: tuple[float, float]
@@ -164,6 +176,8 @@ class Analysis:
         """The constraints this analysis breaks, by name (an unstable loop: no demands)."""
         out = [] if self.stable else ["stable"]
         out += [f"{m.channel}.delay_margin_s" for m in self.margins if not m.ok]
+        if self.dead_time_factor < self.margin_factor:
+            out.append("dead_time_factor")
         d = self.demands
         if not self.stable:
             return tuple(out)
@@ -251,6 +265,11 @@ def equilibrium(problem: TuneProblem) -> np.ndarray:
             break
         jac = _jacobian(u, z, np.array([1e-4 * z[0], 1e-6]))
         z = z - np.linalg.solve(jac, r)
+    else:
+        raise InvalidValueError(
+            "setpoint", problem.setpoint,
+            f"a slot near which {problem.controller} has an equilibrium in straight flight",
+        )  # fmt: skip
     return np.array([z[0], z[1], z[1], vj])
 
 
@@ -330,10 +349,25 @@ def _assemble(blocks: Sequence[_Block], inputs: Sequence[str], outputs: Sequence
     return control.ss(a + bu @ u_x, bu @ u_w, y_x[sel], y_w[sel])
 
 
-def loop_blocks(problem: TuneProblem, open_channel: str | None = None) -> list[_Block]:
-    """The blocks of the linearised loop (module docstring); ``open_channel``: that
-    channel's dead time left out (its input ``Vc``/``wc`` and output ``Vc_d``/``wc_d`` free),
-    the other's a Padé approximant."""
+def loop_blocks(
+    problem: TuneProblem,
+    open_channels: Sequence[str] = (),
+    dead_times_s: tuple[float, float] | None = None,
+) -> list[_Block]:
+    """The blocks of the linearised loop (module docstring); ``open_channels``: their dead
+    times left out (each one's input ``Vc``/``wc`` and output ``Vc_d``/``wc_d`` free), the
+    others' Padé approximants of ``dead_times_s`` (default the profile's)."""
+    delays = dict(zip(CHANNELS, dead_times_s or problem.dead_times_s, strict=True))
+    blocks = list(_core_blocks(problem))
+    for ch, (u, y) in zip(CHANNELS, (("Vc", "Vc_d"), ("wc", "wc_d")), strict=True):
+        if ch not in open_channels:
+            blocks.append(_delay(delays[ch], u, y))
+    return blocks
+
+
+@functools.lru_cache(maxsize=8)
+def _core_blocks(problem: TuneProblem) -> tuple[_Block, ...]:
+    """The loop without the autopilot dead times (:func:`loop_blocks`)."""
     ctrl = registry.build(problem.controller, problem.settings)
     x0 = equilibrium(problem)
     vj = problem.leader_speed_mps
@@ -356,8 +390,7 @@ def loop_blocks(problem: TuneProblem, open_channel: str | None = None) -> list[_
     kv, kw = hold.speed_gain, hold.turn_rate_gain
     tf_ = max(hold.turn_filter_s, 0.5 * dt)  # the ω̇_d filter (a raw difference: δT/2)
     tw_hat = hold.tau_turn_s
-    delays = dict(zip(CHANNELS, problem.dead_times_s, strict=True))
-    blocks = [
+    return (
         _block(
             jk[:, :3], jk[:, 3:], np.eye(3), np.zeros((3, 3)), ["V", "w", "wj"], ["l", "eta", "gam"]
         ),
@@ -379,11 +412,7 @@ def loop_blocks(problem: TuneProblem, open_channel: str | None = None) -> list[_
         ),
         _lag(prof.speed.tau_s, prof.speed.gain, "Vc_d", "V"),
         _lag(prof.turn_rate.tau_s, prof.turn_rate.gain, "wc_d", "w"),
-    ]
-    for ch, (u, y) in zip(CHANNELS, (("Vc", "Vc_d"), ("wc", "wc_d")), strict=True):
-        if ch != open_channel:
-            blocks.append(_delay(delays[ch], u, y))
-    return blocks
+    )
 
 
 def closed_loop(problem: TuneProblem, outputs: Sequence[str] = ("Vc", "wc", "a_cmd")) -> Any:
@@ -396,7 +425,7 @@ def open_loop(problem: TuneProblem, channel: str) -> Any:
     """L(s): the loop seen by ``channel``'s dead time at d = 0 (its output ``Vc_d``/``wc_d``
     in, its input ``Vc``/``wc`` out, negated: the loop closes as 1 + L e^{−ds} = 0)."""
     u, y = {"speed": ("Vc", "Vc_d"), "turn_rate": ("wc", "wc_d")}[channel]
-    g = _assemble(loop_blocks(problem, channel), (y, "wj", "wjdot"), (u,))
+    g = _assemble(loop_blocks(problem, (channel,)), (y, "wj", "wjdot"), (u,))
     return -control.ss(g.A, g.B[:, :1], g.C, g.D[:, :1])
 
 
@@ -426,6 +455,29 @@ def channel_margin(problem: TuneProblem, channel: str) -> ChannelMargin:
     return ChannelMargin(
         channel, d, required, float(margins[i]), float(np.min(pm_d)), float(wgc[i])
     )
+
+
+def dead_time_factor_margin(problem: TuneProblem, upper: float = 8.0) -> float:
+    """The largest f at which the loop with f × the identified dead times in both channels
+    at once stays stable (a root search: bisection on the closed loop's eigenvalues, the
+    dead times Padé approximants); inf: stable at ``upper`` ×, or no dead time at all."""
+    d = problem.dead_times_s
+
+    def stable(f: float) -> bool:
+        blocks = loop_blocks(problem, (), (f * d[0], f * d[1]))
+        return _stable(_assemble(blocks, ("wj", "wjdot"), ("Vc",)))
+
+    if max(d) < _NO_DELAY_S:
+        return math.inf if stable(1.0) else 0.0
+    if not stable(0.0):
+        return 0.0
+    if stable(upper):
+        return math.inf
+    lo, hi = 0.0, upper
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
 
 
 def demands(problem: TuneProblem) -> Demands:
@@ -487,6 +539,8 @@ def analyse(problem: TuneProblem) -> Analysis:
         gains=gains_of(problem),
         stable=stable,
         margins=(channel_margin(problem, "speed"), channel_margin(problem, "turn_rate")),
+        dead_time_factor=dead_time_factor_margin(problem),
+        margin_factor=problem.margin_factor,
         demands=demands(problem) if stable else Demands(inf, inf, 0.0, inf, 0.0, inf, None),
         decay_rate_per_s=design_decay_rate(problem),
         equilibrium_error=eq,
@@ -547,6 +601,10 @@ def _describe(problem: TuneProblem, name: str, tried: list[Analysis]) -> Infeasi
     where = f"for every K in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]²"
     if name == "stable":
         return InfeasibleGainsError(name, False, f"a stable loop {where}")
+    if name == "dead_time_factor":
+        best = max(a.dead_time_factor for a in tried)
+        allowed = f">= {f:g} (both channels' dead times × {f:g} at once) {where}"
+        return InfeasibleGainsError(name, round(best, 3), allowed)
     if name.endswith(".delay_margin_s"):
         ch = CHANNELS.index(name.split(".")[0])
         best = max(a.margins[ch].delay_margin_s for a in tried)
@@ -574,7 +632,10 @@ __all__ = [
     "TuneProblem",
     "TuneResult",
     "analyse",
+    "channel_margin",
     "closed_loop",
+    "dead_time_factor_margin",
+    "demands",
     "equilibrium",
     "loop_blocks",
     "open_loop",

@@ -46,6 +46,7 @@ def test_tune_prints_the_table_and_writes_json_and_plot(tuned_c1) -> None:
     assert turn["channel"] == "turn_rate"
     assert turn["delay_margin_s"] >= 2.0 * turn["dead_time_s"]
     assert doc["tuned"]["violations"] == []
+    assert doc["tuned"]["dead_time_factor"] >= 2.0
     assert doc["tuned_gains"] == doc["tuned"]["gains"]
     assert set(doc["tuned_gains"]) == {"k1", "k2"}
     assert doc["tuned"]["decay_rate_per_s"] >= doc["hand"]["decay_rate_per_s"]

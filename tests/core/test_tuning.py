@@ -63,25 +63,36 @@ def problem(controller: str = "C1", settings=None, **kw) -> tuning.TuneProblem:
     return tuning.TuneProblem(**base)
 
 
-def _growth(problem_: tuning.TuneProblem, channel: str, delay_s: float) -> float:
-    """The linear loop with ``channel``'s dead time an exact delay line (not a Padé
-    approximant, not a frequency response): amplitude at the end over amplitude early."""
-    u, y = {"speed": ("Vc", "Vc_d"), "turn_rate": ("wc", "wc_d")}[channel]
-    g = tuning._assemble(tuning.loop_blocks(problem_, channel), (y, "wj", "wjdot"), (u,))
-    a, b, c, d = g.A, g.B[:, :1], g.C, g.D[:, :1]
-    n = max(1, round(delay_s / 0.005))
-    h = delay_s / n  # the delay a whole number of steps
-    m = scipy.linalg.expm(np.block([[a, b], [np.zeros((1, a.shape[0] + 1))]]) * h)
-    ad, bd = m[: a.shape[0], : a.shape[0]], m[: a.shape[0], a.shape[0] :]
-    x = np.random.default_rng(1).normal(size=a.shape[0]) * 1e-3
-    line = deque([0.0] * n)
+_PORTS = {"speed": ("Vc", "Vc_d"), "turn_rate": ("wc", "wc_d")}
+
+
+def _growth(problem_: tuning.TuneProblem, delays_s: dict[str, float]) -> float:
+    """The linear loop with the dead times of ``delays_s`` exact delay lines (not Padé
+    approximants, not a frequency response): amplitude at the end over amplitude early."""
+    chans = list(delays_s)
+    g = tuning._assemble(
+        tuning.loop_blocks(problem_, chans),
+        (*(_PORTS[c][1] for c in chans), "wj", "wjdot"),
+        tuple(_PORTS[c][0] for c in chans),
+    )
+    k = len(chans)
+    a, b, c, d = g.A, g.B[:, :k], g.C, g.D[:, :k]
+    h = min(delays_s.values()) / max(1, round(min(delays_s.values()) / 0.005))
+    lags = [max(1, round(delays_s[ch] / h)) for ch in chans]  # whole steps of h
+    nx = a.shape[0]
+    m = scipy.linalg.expm(np.block([[a, b], [np.zeros((k, nx + k))]]) * h)
+    ad, bd = m[:nx, :nx], m[:nx, nx:]
+    x = np.random.default_rng(1).normal(size=nx) * 1e-3
+    lines = [deque([0.0] * n) for n in lags]
     out = []
     for _ in range(round(150.0 / h)):
-        ud = line.popleft()
-        out.append(float((c @ x)[0] + d[0, 0] * ud))
-        line.append(out[-1])
-        x = ad @ x + bd[:, 0] * ud
-    amp = np.abs(np.array(out))
+        ud = np.array([line.popleft() for line in lines])
+        y = c @ x + d @ ud
+        for line, yi in zip(lines, y, strict=True):
+            line.append(float(yi))
+        out.append(float(np.max(np.abs(y))))
+        x = ad @ x + bd @ ud
+    amp = np.array(out)
     tenth = len(amp) // 10
     return float(amp[-tenth:].max() / amp[tenth : 2 * tenth].max())
 
@@ -98,8 +109,25 @@ def test_delay_margin_against_a_delay_line(controller: str, channel: str) -> Non
     p = problem(controller, settings, profile=profile(speed_dead_s=0.2))
     m = tuning.channel_margin(p, channel)
     assert 0.1 < m.delay_margin_s < 3.0
-    assert _growth(p, channel, 0.9 * m.delay_margin_s) < 0.1
-    assert _growth(p, channel, 1.1 * m.delay_margin_s) > 10.0
+    assert _growth(p, {channel: 0.9 * m.delay_margin_s}) < 0.1
+    assert _growth(p, {channel: 1.1 * m.delay_margin_s}) > 10.0
+
+
+@pytest.mark.parametrize("controller", ["C1", "C3"])
+def test_dead_time_factor_against_two_delay_lines(controller: str) -> None:
+    """Both channels' dead times × 0.9 f at once: decays; × 1.1 f: grows."""
+    settings = {
+        "C1": FeedbackLinearizationSettings(k1=1.0, k2=1.0),
+        "C3": RobustSettings(k1=1.5, k2=1.0, beta1=3.0, beta2=2.0, switching_width=2.5),
+    }[controller]
+    p = problem(controller, settings, profile=profile(speed_dead_s=0.3, turn_dead_s=0.2))
+    f = tuning.dead_time_factor_margin(p)
+    assert 0.5 < f < 5.0
+    # loop at a time is optimistic when both are delayed: f·d below each channel's margin
+    for m in (tuning.channel_margin(p, ch) for ch in tuning.CHANNELS):
+        assert f * m.dead_time_s < m.delay_margin_s
+    for scale, check in ((0.9, lambda g: g < 0.1), (1.1, lambda g: g > 10.0)):
+        assert check(_growth(p, {"speed": scale * f * 0.3, "turn_rate": scale * f * 0.2}))
 
 
 def _nonlinear_error(delay_turn_s: float, problem_: tuning.TuneProblem) -> tuple[float, float]:
@@ -205,6 +233,7 @@ def test_tuned_gains_meet_every_constraint_and_are_at_least_as_fast() -> None:
     assert res.tuned.feasible
     for m in res.tuned.margins:
         assert m.delay_margin_s >= 2.0 * m.dead_time_s
+    assert res.tuned.dead_time_factor >= 2.0
     d = res.tuned.demands
     assert d.speed_change_mps <= d.speed_room_mps
     assert d.turn_rate_rad_s <= d.turn_rate_limit_rad_s
@@ -244,6 +273,7 @@ def test_an_identified_speed_rate_limit_is_a_constraint() -> None:
         ({"margin_factor": 0.0}, "margin_factor"),
         ({"leader_turn_rate_rad_s": -0.1}, "leader_turn_rate_rad_s"),
         ({"control_period_s": math.nan}, "control_period_s"),
+        ({"profile": None}, "profile"),
     ],
 )
 def test_bad_problems_name_the_field(kw: dict, field: str) -> None:

@@ -192,11 +192,14 @@ def _fmt_s(x: float) -> str:
 
 
 def table(rows: list[tuple[str, Any]]) -> str:
-    """The analyses as a text table, one row each."""
+    """The analyses as a text table, one row each: K, the design decay rate, per channel the
+    delay margin against what the factor needs and the phase margin with the identified dead
+    time, the factor both dead times at once tolerate, the equilibrium's range offset, the
+    peak demands against the limits, and the constraints broken."""
     head = (
         f"{'gains':6s} {'K':17s} {'decay':>6s}  {'speed DM/need [s]':>17s} {'PM':>5s}  "
-        f"{'turn DM/need [s]':>16s} {'PM':>5s}  {'ΔV peak/room':>13s} {'ω peak/limit':>13s} "
-        f"{'V̇ peak/limit':>13s}  ok"
+        f"{'turn DM/need [s]':>16s} {'PM':>5s} {'f×d':>5s} {'e_eq [m]':>8s}  "
+        f"{'ΔV peak/room':>13s} {'ω peak/limit':>13s} {'V̇ peak/limit':>13s}  ok"
     )
     lines = [head]
     for name, a in rows:
@@ -217,7 +220,8 @@ def table(rows: list[tuple[str, Any]]) -> str:
         bad = a.violations()
         lines.append(
             f"{name:6s} {k:17s} {a.decay_rate_per_s:5.2f}/s  {ms[0]:>17s} {ms[1]:>5s}  "
-            f"{ms[2]:>16s} {ms[3]:>5s}  {peaks}  " + ("yes" if not bad else ", ".join(bad))
+            f"{ms[2]:>16s} {ms[3]:>5s} {_fmt_s(a.dead_time_factor):>5s} "
+            f"{a.equilibrium_error[0]:8.2f}  {peaks}  " + ("yes" if not bad else ", ".join(bad))
         )
     return "\n".join(lines)
 
