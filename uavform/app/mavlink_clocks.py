@@ -31,8 +31,11 @@ from uavform.types import VehicleState, wrap_pi
 
 #: states older than this (vehicle seconds) are not extrapolated further
 MAX_EXTRAPOLATION_S = 0.5
-#: a stepped SITL that has not answered a step within this (wall seconds) is dead
-STEP_TIMEOUT_S = 10.0
+#: a stepped SITL that has not answered a step within this (wall seconds) is hung; one
+#: whose process died is reported within STEP_POLL_S.  Generous: on a loaded machine (two
+#: cores, load 7) a SITL's first answer after bring-up took over 10 s
+STEP_TIMEOUT_S = 30.0
+STEP_POLL_S = 0.5
 
 
 def extrapolate(st: VehicleState, dt_s: float, t_s: float) -> VehicleState:
@@ -227,6 +230,18 @@ class SteppedSitlClock(_PacedClock):
 
         return on_message
 
+    def _await(self, vid: str, seq: int, what: str) -> None:
+        """Wait for vehicle ``vid``'s barrier ``seq``: LinkError as soon as its SITL process
+        is found dead (checked every STEP_POLL_S), or after STEP_TIMEOUT_S without it."""
+        lv = self.vehicles[vid]
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        while not lv.adapter.link.wait_until(lambda: self._reached(vid, seq), STEP_POLL_S):
+            lv.check_alive(vid, heartbeat=False)
+            if time.monotonic() >= deadline:
+                raise LinkError(
+                    f"vehicle {vid}: its SITL did not {what} within {STEP_TIMEOUT_S:g} s"
+                )
+
     def _reached(self, vid: str, seq: int) -> bool:
         with self._lock:
             got = self._barrier.get(vid)
@@ -252,10 +267,8 @@ class SteppedSitlClock(_PacedClock):
                 # otherwise shape the run's first seconds)
                 lv.adapter.restart_estimates()
             lv.process.step(0.0, seq)
-        for vid, lv in self.vehicles.items():
-            if not lv.adapter.link.wait_until(lambda v=vid: self._reached(v, seq), STEP_TIMEOUT_S):
-                lv.check_alive(vid, heartbeat=False)
-                raise LinkError(f"vehicle {vid}: its SITL did not hold within {STEP_TIMEOUT_S:g} s")
+        for vid in self.vehicles:
+            self._await(vid, seq, "hold")
 
     def begin(self, k: int) -> int:
         self._pace(k)
@@ -268,10 +281,7 @@ class SteppedSitlClock(_PacedClock):
             lv.process.step(steps * self.dt_s, seq)
         t = k * self.dt_s
         for vid, lv in self.vehicles.items():
-            if not lv.adapter.link.wait_until(lambda v=vid: self._reached(v, seq), STEP_TIMEOUT_S):
-                lv.check_alive(vid, heartbeat=False)
-                raise LinkError(f"vehicle {vid}: its SITL did not finish a step within "
-                                f"{STEP_TIMEOUT_S:g} s")  # fmt: skip
+            self._await(vid, seq, "finish a step")
             with self._lock:
                 t_vehicle = self._barrier[vid][1]
             got = lv.latest
