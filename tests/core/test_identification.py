@@ -20,12 +20,11 @@ from uavform.identification import (
     StepRecord,
     fit_altitude,
     fit_first_order,
-    simulate_altitude,
-    simulate_first_order,
     turn_rate_limit,
 )
 from uavform.models import HoldingParams
 from uavform.step_plan import StepPlan
+from uavform.step_response import simulate_altitude, simulate_first_order
 from uavform.types import HoldCommand, VehicleKind, VehicleLimits
 
 DT = 0.05

@@ -31,12 +31,11 @@ from uavform.identification import (
     StepRecord,
     fit_altitude,
     fit_first_order,
-    simulate_altitude,
-    simulate_first_order,
     turn_rate_limit,
 )
 from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
 from uavform.step_plan import PlanSegment, StepPlan
+from uavform.step_response import simulate_altitude, simulate_first_order
 from uavform.types import HoldCommand, VehicleLimits
 
 #: a max-rate turn is bank limited when its steady |ω| is below this fraction of k_ω·|ω_c|
