@@ -16,11 +16,11 @@ import numpy as np
 
 from uavform.app.thesis_tables import ScheduledReference, reference_651, reference_at_rest
 from uavform.controllers._mpc_model import unicycle_step
+from uavform.controllers._mpc_reference import reference_solve
 from uavform.controllers.fsc_mpc import (
     FscMpcController,
     FscMpcSettings,
     MpcState,
-    reference_solve,
 )
 from uavform.types import LeaderFrameOffset, VehicleState
 

@@ -18,6 +18,7 @@ from uavform.controllers._mpc_model import (
     polar_output_derivs,
     unicycle_step,
 )
+from uavform.controllers._mpc_reference import reference_solve
 from uavform.controllers._mpc_sqp import (
     constraint as _constraint,
 )
@@ -38,7 +39,6 @@ from uavform.controllers.fsc_mpc import (
     Relaxation,
     SolveStatus,
     diag,
-    reference_solve,
 )
 from uavform.controllers.tracking import (
     polar_coordinates,
