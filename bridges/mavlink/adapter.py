@@ -121,6 +121,8 @@ class MavlinkAutopilot:
         self.stream_count = 0
         self._streaming = True
         self._state_listeners: list = []
+        #: PARAM_VALUEs heard (name -> value), filled by :meth:`read_param` and any others
+        self.params: dict[str, float] = {}
         self.link.add_listener(self._on_message)
         self.link.on_async_rejection = self._note_async_rejection
         self.link.add_periodic(1.0 / config.stream_hz, self._on_tick)
@@ -230,6 +232,20 @@ class MavlinkAutopilot:
             **kw,
         )
 
+    def read_param(self, name: str, timeout_s: float = 2.0, attempts: int = 2) -> float | None:
+        """The vehicle's parameter ``name`` (PARAM_REQUEST_READ, resent ``attempts`` times
+        within ``timeout_s``), or None if it did not answer (no such parameter)."""
+        self.params.pop(name, None)
+        for _ in range(max(1, attempts)):
+            self.link.send(
+                self.link.mav.param_request_read_encode(
+                    self.link._tsys(), self.link.target_component, name.encode(), -1
+                )
+            )
+            if self.link.wait_until(lambda: name in self.params, timeout_s / max(1, attempts)):
+                return self.params[name]
+        return None
+
     def request_message_rates(self) -> dict[str, float]:
         """MAV_CMD_SET_MESSAGE_INTERVAL for each configured stream; a DENIED rate (Plane caps
         at 25 Hz) is halved until accepted or below 1 Hz."""
@@ -324,6 +340,7 @@ class MavlinkAutopilot:
             # telemetry rates were never asked for (the vehicle would stay at its defaults)
             self.request_message_rates()
         state = self.wait_state(left())
+        self._check_vehicle(min(left(), 4.0))
         if cmd is None:
             cmd = HoldCommand(
                 max(state.speed_mps, self.config.limits.min_speed_mps)
@@ -344,6 +361,10 @@ class MavlinkAutopilot:
 
     def needs_airspeed(self) -> bool:
         return False
+
+    def _check_vehicle(self, timeout_s: float) -> None:
+        """Refuse a vehicle whose settings would silently change the commands (firmware
+        specific, e.g. ArduRover's WP_SPEED; default: nothing to check)."""
 
     def _arm_and_takeoff(self, takeoff_alt_m: float, timeout_s: float) -> None:
         self.arm(timeout_s)
@@ -369,6 +390,12 @@ class MavlinkAutopilot:
 
     # -- reader-thread callbacks -----------------------------------------------------
     def _on_message(self, msg, local_s: float) -> None:
+        if msg.get_type() == "PARAM_VALUE":
+            pid = msg.param_id
+            pid = pid.decode("ascii", "replace") if isinstance(pid, bytes) else str(pid)
+            if math.isfinite(msg.param_value):
+                self.params[pid.rstrip("\x00")] = float(msg.param_value)
+            return
         if msg.get_type() == "HEARTBEAT":
             self.decoder.update(msg, local_s)
             in_hold = self.status.custom_mode == self.hold_mode and self.status.armed

@@ -100,6 +100,27 @@ class ArduRoverAutopilot(VelocityYawRateAutopilot):
     safe_modes: ClassVar[dict[str, int]] = {"loiter": RoverMode.HOLD, "rtl": RoverMode.RTL}
     firmware_name = "ArduRover"
 
+    def _check_vehicle(self, timeout_s: float) -> None:
+        """ArduRover's GUIDED clips the speed of a velocity target to WP_SPEED
+        (Rover/GCS_MAVLink_Rover.cpp: ``constrain_float(|v|, -speed_max, speed_max)`` with
+        speed_max = WP_SPEED; rover.parm 5 m/s, default 2), without a word: limits above it
+        would be commands the vehicle never flies.  Refused at bring-up, naming the limit;
+        a vehicle that does not answer the read is not checked."""
+        wp_speed = self.read_param("WP_SPEED", timeout_s)
+        if wp_speed is None or wp_speed <= 0.0:
+            return
+        lim = self.config.limits
+        for name, speed in (
+            ("max_speed_mps", lim.max_speed_mps),
+            ("min_speed_mps", -lim.min_speed_mps),
+        ):
+            if speed > wp_speed + 1e-6:
+                raise InvalidValueError(
+                    f"limits.{name}", speed if name == "max_speed_mps" else -speed,
+                    f"within ±{wp_speed:g} m/s, the vehicle's WP_SPEED (ArduRover's GUIDED "
+                    "clips a velocity target to it; raise WP_SPEED or lower the limit)",
+                )  # fmt: skip
+
     def _takeoff(self, alt_m: float, timeout_s: float) -> None:
         return None  # a ground vehicle: armed is enough
 

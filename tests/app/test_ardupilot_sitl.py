@@ -24,8 +24,10 @@ from uavform.app.ardupilot_sitl import (
     resolve_binary,
     resolve_defaults,
 )
+from uavform.app.bring_up import bring_up_command, first_command
 from uavform.app.cli import main
 from uavform.errors import InvalidValueError
+from uavform.types import HoldCommand
 
 CFG = config.resolve("flight/arduplane_c2_turns")
 
@@ -147,3 +149,88 @@ def test_acceptance_flight_on_real_arduplane_sitl(tmp_path, name):
              if r["vehicle"] == "wing" and float(r["t_s"]) >= METRICS_FROM_S]  # fmt: skip
     # no limit cycle: the turn command sits at its limit on < 5 % of the ticks
     assert sum(abs(x) >= 0.3 - 1e-9 for x in w) < 0.05 * len(w)
+
+
+ROVER_CFG = "flight/ardurover_c3_turns"
+#: the follower starts 5 m short of its slot, at rest: it is in the slot (|e_l| ≤ 1 m,
+#: |e_η| ≤ 0.1 rad) for good from here (measured 6.6-6.7 s; the config's figures count from
+#: its metrics_from_s, 20 s, the start of the first turn)
+ROVER_ACQUISITION_S = 15.0
+
+
+def _rover_tables() -> list[str]:
+    table = '{firmware = "ardurover"}'
+    return [f"vehicles.leader.ardupilot={table}", f"vehicles.follower.ardupilot={table}"]
+
+
+def test_the_rover_flight_resolves_rover_parm_from_default_params(tmp_path, monkeypatch):
+    """sim_vehicle.py takes plane.parm from Tools/autotest/models but rover.parm from its
+    sibling default_params/: UAVFORM_ARDUPILOT_DEFAULTS (models/) finds both."""
+    models, params = tmp_path / "models", tmp_path / "default_params"
+    models.mkdir()
+    params.mkdir()
+    (models / "plane.parm").write_text("SIM_SPEEDUP 1\n")
+    monkeypatch.setenv(ENV_DEFAULTS, str(models))
+    v = config.load(config.resolve(ROVER_CFG), _rover_tables()).vehicle("follower")
+    with pytest.raises(InvalidValueError) as err:
+        resolve_defaults(v)
+    assert err.value.field == ENV_DEFAULTS and "rover.parm" in err.value.allowed
+    (params / "rover.parm").write_text("WP_SPEED 5\n")
+    assert resolve_defaults(v).read_text() == "WP_SPEED 5\n"
+    argv = ardupilot_argv(Path("/x/ardurover"), v, 2, 2, (-35.1, 149.2, 584.0), 4.0,
+                          resolve_defaults(v))  # fmt: skip
+    assert argv[:3] == ["/x/ardurover", "--model", "rover"]
+
+
+def test_a_rover_waits_still_in_guided_until_t0_a_plane_flies_its_first_command():
+    rover = config.load(config.resolve(ROVER_CFG), _rover_tables()).vehicle("leader")
+    assert first_command(rover).speed_mps == 3.0  # its schedule at t = 0
+    assert bring_up_command(rover) == HoldCommand(0.0, 0.0, 0.0)
+    plane = config.load(CFG, _with_ardupilot()).vehicle("leader")
+    assert bring_up_command(plane) == first_command(plane) and plane.initial.speed_mps > 0.0
+
+
+@pytest.mark.ardupilot
+@pytest.mark.slow
+@pytest.mark.skipif(not HAVE_BUILD, reason=f"{ENV_BIN} / {ENV_DEFAULTS} not set (no build)")
+def test_c3_follows_a_turning_rover_on_real_ardurover_sitl(tmp_path):
+    """Both rovers real ArduRover SITL (rover.parm defaults), armed in parallel and held
+    still in GUIDED until t = 0; the C3 follower starts 5 m short of its 10 m slot, at rest,
+    and holds it through four 90° turns of the leader.  Bounds from the runs in
+    docs/flight.md (RMS e_l 0.045-0.048 m, max 0.17-0.22 m, RMS e_η 0.022 rad, max 0.076-
+    0.079 rad; acquisition 6.6-6.7 s), on vehicle time (the run clock), ≈ 3× on the range,
+    1.5× on the bearing (its RMS is C3's own transient at the turns: 0.025 rad in lockstep);
+    the failures they catch: the 0 ↔ 5 m/s speed limit cycle without the hold mapping's
+    ±1 m/s² clip (RMS 1.5 m, max 2.8 m, e_η 0.040 rad), the turn chatter of a 0.5 s
+    dead-time compensation (RMS 0.18 m, e_η 0.051 rad, turn command at its limit)."""
+    out = tmp_path / "run"
+    args = ["simulate", str(config.resolve(ROVER_CFG)), "--via", "mavlink", "--speedup", "4",
+            "--out", str(out), "--quiet", "--no-plots"]  # fmt: skip
+    for s in _rover_tables():
+        args += ["--set", s]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "complete"  # never lost: a lost link or a dead SITL fails it
+    f = summary["followers"]["follower"]
+    assert f["metrics_from_s"] == 20.0
+    assert f["rms_range_error_m"] <= 0.15 and f["max_abs_range_error_m"] <= 0.6
+    assert f["rms_bearing_error_rad"] <= 0.035
+    # both started where the config puts them (the leader was held still until t = 0)
+    for st in summary["initial_states"].values():
+        assert st["offset_from_config_m"] <= 0.5 and abs(st["speed_mps"]) <= 0.3
+    with (out / "log.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["vehicle"] == "follower"]
+    assert float(rows[-1]["t_s"]) == pytest.approx(150.0)
+    after = [r for r in rows if float(r["t_s"]) >= ROVER_ACQUISITION_S]
+    # acquired for good: in the slot at every tick after the acquisition time
+    assert max(abs(float(r["range_error_m"])) for r in after) <= 0.6
+    assert max(abs(float(r["bearing_error_rad"])) for r in after) <= 0.12
+    # commands within the limits (0-5 m/s: rover.parm's WP_SPEED; 1 rad/s) and off them
+    # once acquired (no 0 ↔ 5 m/s speed limit cycle, no turn chatter)
+    v = [float(r["cmd_speed_mps"]) for r in rows]
+    w = [float(r["cmd_turn_rate_rad_s"]) for r in rows]
+    assert min(v) >= 0.0 and max(v) <= 5.0 and max(map(abs, w)) <= 1.0
+    v_after = [float(r["cmd_speed_mps"]) for r in after]
+    w_after = [float(r["cmd_turn_rate_rad_s"]) for r in after]
+    assert sum(x <= 1e-9 or x >= 5.0 - 1e-9 for x in v_after) <= 0.01 * len(after)
+    assert sum(abs(x) >= 1.0 - 1e-9 for x in w_after) <= 0.01 * len(after)

@@ -13,7 +13,7 @@ from bridges.mavlink import (
 )
 from bridges.mavlink.ardurover import TYPE_MASK_VEL_YAWRATE
 from uavform.autopilot import AutopilotMode
-from uavform.errors import CommandRejectedError
+from uavform.errors import CommandRejectedError, InvalidValueError
 from uavform.types import HoldCommand, VehicleLimits
 
 sitl = pytest.importorskip("sim.sitl")
@@ -39,12 +39,12 @@ def rover_sitl(speedup=5.0, prearm_s=1.0):
     )
 
 
-def make(port):
+def make(port, limits=LIMITS):
     return ArduRoverAutopilot(
         AdapterConfig(
             LinkConfig(f"udpout:127.0.0.1:{port}"),
             HOME,
-            limits=LIMITS,
+            limits=limits,
             telemetry=TelemetryConfig(
                 speed_source=SpeedSource.SIGNED_GROUNDSPEED, time_base=TimeBase.VEHICLE
             ),
@@ -93,5 +93,31 @@ def test_arm_refused_before_prearm_is_named():
             assert ap.mode is AutopilotMode.INITIALIZING and not ap.prearm_ready()
             with pytest.raises(CommandRejectedError, match=r"COMPONENT_ARM_DISARM.*FAILED"):
                 ap.arm(timeout_s=0.0)
+        finally:
+            ap.close()
+
+
+@pytest.mark.parametrize(
+    ("limits", "field"),
+    [
+        (VehicleLimits(min_speed_mps=-2.0, max_speed_mps=4.0, max_turn_rate_rad_s=1.0),
+         "limits.max_speed_mps"),
+        (VehicleLimits(min_speed_mps=-3.5, max_speed_mps=3.0, max_turn_rate_rad_s=1.0),
+         "limits.min_speed_mps"),
+    ],
+)  # fmt: skip
+def test_limits_beyond_wp_speed_are_refused_at_bring_up(limits, field):
+    """ArduRover's GUIDED clips a velocity target to WP_SPEED without a word: limits wider
+    than the vehicle's WP_SPEED (the SITL reports its own max speed, 3 m/s) are refused
+    before arming, naming the limit; the vehicle's read value is kept in ``params``."""
+    with rover_sitl() as srv:
+        ap = make(srv.vehicles[0].port, limits)
+        try:
+            ap.connect(5.0)
+            with pytest.raises(InvalidValueError) as err:
+                ap.bring_up(HoldCommand(1.0, 0.0, 0.0), timeout_s=30.0)
+            assert err.value.field == field and "WP_SPEED" in str(err.value)
+            assert ap.params["WP_SPEED"] == pytest.approx(3.0)
+            assert not ap.status.armed
         finally:
             ap.close()

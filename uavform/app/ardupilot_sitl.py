@@ -34,6 +34,9 @@ ENV_DEFAULTS = "UAVFORM_ARDUPILOT_DEFAULTS"
 BASE_TCP_PORT = 5760
 _MODEL = {"arduplane": "plane", "ardurover": "rover"}
 _PARM = {"arduplane": "plane.parm", "ardurover": "rover.parm"}
+#: where sim_vehicle.py takes each firmware's defaults (Tools/autotest/pysim/vehicleinfo.py):
+#: plane.parm is in models/, rover.parm in default_params/ (models/' sibling)
+_PARM_DIRS = (".", "../default_params")
 
 
 def resolve_binary(v: VehicleSpec) -> Path:
@@ -64,8 +67,16 @@ def resolve_defaults(v: VehicleSpec) -> Path:
     if spec.defaults:
         path = Path(spec.defaults).expanduser()
     elif os.environ.get(ENV_DEFAULTS):
-        path = Path(os.environ[ENV_DEFAULTS]).expanduser() / _PARM[spec.firmware]
+        base = Path(os.environ[ENV_DEFAULTS]).expanduser()
+        tried = [base / d / _PARM[spec.firmware] for d in _PARM_DIRS]
+        path = next((p for p in tried if p.is_file()), tried[0])
         field = ENV_DEFAULTS
+        if not path.is_file():
+            raise InvalidValueError(
+                field, str(base),
+                f"a directory holding {_PARM[spec.firmware]}, or a sibling default_params/ "
+                f"that does (tried {', '.join(map(str, tried))})",
+            )  # fmt: skip
     else:
         raise InvalidValueError(
             field, "(unset)",

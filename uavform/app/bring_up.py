@@ -14,7 +14,7 @@ from uavform.app.ardupilot_sitl import ArdupilotProcess
 from uavform.app.mavlink_clocks import LinkedVehicle
 from uavform.errors import LinkError, UavformError
 from uavform.scenario import VehicleSpec
-from uavform.types import HoldCommand
+from uavform.types import HoldCommand, VehicleKind
 
 
 def bring_up_spawned(lvs: list[LinkedVehicle], deadline: float) -> None:
@@ -62,7 +62,7 @@ def bring_up_external(
         t_up = time.monotonic()
         try:
             lv.adapter.bring_up(
-                first_command(lv.spec), takeoff_alt_m=takeoff_alt_m, timeout_s=timeout_s
+                bring_up_command(lv.spec), takeoff_alt_m=takeoff_alt_m, timeout_s=timeout_s
             )
             lv.extra["bring_up_s"] = round(time.monotonic() - t_up, 3)
         except BaseException as e:
@@ -84,6 +84,19 @@ def bring_up_external(
         if isinstance(e, UavformError) or why:
             raise LinkError(f"vehicle {lv.spec.id} ({url}): bring-up failed: {why or e}") from e
         raise e
+
+
+def bring_up_command(v: VehicleSpec) -> HoldCommand:
+    """The hold command a vehicle brought up from the ground is given until the run's
+    t = 0: a plane its first command (it must fly); a ground vehicle stands still (speed 0
+    within its limits) — else the first one in GUIDED drives off on its schedule while the
+    others still arm, and the run starts from wherever it got to (a real ArduRover leader
+    was 7.6 m down its track at t = 0, 1 s ahead of its follower)."""
+    cmd = first_command(v)
+    if v.kind is VehicleKind.FIXED_WING:
+        return cmd
+    lim = v.limits
+    return HoldCommand(min(max(0.0, lim.min_speed_mps), lim.max_speed_mps), 0.0, cmd.alt_m)
 
 
 def first_command(v: VehicleSpec) -> HoldCommand:

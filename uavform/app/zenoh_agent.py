@@ -38,7 +38,7 @@ from typing import Any
 from bridges.zenoh import FleetBus, LogMsg, open_session
 from bridges.zenoh.payload import SCHEMA_VERSION
 from uavform.app.agent import PlanBoard
-from uavform.app.bring_up import bring_up_spawned, first_command
+from uavform.app.bring_up import bring_up_command, bring_up_spawned
 from uavform.app.fleet import FleetRun, run_fleet
 from uavform.app.mavlink_clocks import (
     LinkedVehicle,
@@ -106,7 +106,7 @@ def _connect_vehicle(
         ad.add_state_listener(lv.on_state)
         say(f"{v.id}: bringing up {firmware} at {url}")
         try:
-            ad.bring_up(first_command(v), takeoff_alt_m=m.takeoff_alt_m if m else 50.0)
+            ad.bring_up(bring_up_command(v), takeoff_alt_m=m.takeoff_alt_m if m else 50.0)
         except UavformError as e:
             ad.close()
             raise LinkError(f"vehicle {v.id} ({url}): bring-up failed: {e}") from e
