@@ -17,7 +17,9 @@ Delay margin of a channel: the loop is broken at that channel's autopilot dead t
 other channel closed, its dead time a Padé approximant); with L(s) the loop transfer seen
 by the delay at d = 0 the characteristic equation is 1 + L(s) e^{−ds} = 0, so the largest
 dead time the loop tolerates is min over the gain crossovers ω_c of PM(ω_c)/ω_c (exact for
-the linear loop; ``control.stability_margins`` gives the crossovers).  Demands: the
+the linear loop; ``control.stability_margins`` gives the crossovers); the dead-time factor:
+the largest factor on both channels' dead times at once (bisection on the closed loop's
+eigenvalues).  Demands: the
 linear response to the leader's turn-rate step (slewed as its ``shaping`` does) — the
 steady ΔV = ω_j·d_lateral plus the range channel's transient, the turn-rate command and
 the speed-rate demand — against the speed range, turn-rate limit and TECS rates.
@@ -261,7 +263,7 @@ def equilibrium(problem: TuneProblem) -> np.ndarray:
 
     for _ in range(20):
         r = u(z)
-        if np.max(np.abs(r)) < 1e-11:
+        if np.max(np.abs(r)) < 1e-10:
             break
         jac = _jacobian(u, z, np.array([1e-4 * z[0], 1e-6]))
         z = z - np.linalg.solve(jac, r)
