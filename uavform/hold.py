@@ -31,7 +31,14 @@ from dataclasses import dataclass
 
 from uavform.controllers.base import ExtendedInput, VelocityInput
 from uavform.errors import InvalidValueError
-from uavform.types import HoldCommand, Saturation, VehicleLimits, VehicleState, require_finite
+from uavform.types import (
+    HoldCommand,
+    Saturation,
+    VehicleLimits,
+    VehicleState,
+    all_finite,
+    require_finite,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +98,29 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+# the per-step results without a frozen dataclass's ``object.__setattr__`` per field (issue
+# 11): a plain class with the same slots, filled, then made the frozen class
+_MemoryFill = type("_MemoryFill", (), {"__slots__": HoldMemory.__slots__})
+
+
+def _result(
+    vc: float, wc: float, alt_m: float, ref: float, wd: float, wdot: float
+) -> tuple[HoldCommand, HoldMemory]:
+    """HoldCommand(vc, wc, alt_m) and HoldMemory(ref, wd, wdot); a non-finite command (a
+    controller's NaN) goes through the validating constructor, which names it."""
+    cmd = (
+        HoldCommand._trusted(vc, wc, alt_m)
+        if all_finite(vc, wc, alt_m)
+        else HoldCommand(vc, wc, alt_m)
+    )
+    m = _MemoryFill()
+    m.speed_ref_mps = ref
+    m.turn_des_rad_s = wd
+    m.turn_des_rate_rad_s2 = wdot
+    m.__class__ = HoldMemory
+    return cmd, m  # type: ignore[return-value]
+
+
 class HoldMapper:
     """Maps controller outputs to hold commands for one vehicle (pure ``map``)."""
 
@@ -126,7 +156,8 @@ class HoldMapper:
             vc = _clip(v_want, vmin, vmax)
             wc = _clip(w_want, -wmax, wmax)
             sat = Saturation.of(vc != v_want, wc != w_want)
-            return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(vc, wc), sat
+            cmd, mem = _result(vc, wc, alt_cmd_m, vc, wc, 0.0)
+            return cmd, mem, sat
         st = self.settings
         dt = self.dt_s
         a = a_in = output.speed_rate_mps2
@@ -150,4 +181,5 @@ class HoldMapper:
         w_want = wd + st.tau_turn_s * wdot + st.turn_rate_gain * (wd - own.turn_rate_rad_s)
         wc = _clip(w_want, -wmax, wmax)
         sat = Saturation.of(a != a_in or ref_c != ref or vc != v_want, wd != w_raw or wc != w_want)
-        return HoldCommand(vc, wc, alt_cmd_m), HoldMemory(ref_c, wd, wdot), sat
+        cmd, mem = _result(vc, wc, alt_cmd_m, ref_c, wd, wdot)
+        return cmd, mem, sat

@@ -17,14 +17,15 @@ channels, signed speed and no altitude dynamics.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.linalg
 
 from uavform.errors import InvalidValueError
-from uavform.types import require_finite, wrap_pi
+from uavform.types import TWO_PI, require_finite, wrap_pi
 
 # Gauss-Legendre 3-point nodes and weights on [0, 1]
 _GL_NODES = (0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0)
@@ -181,3 +182,62 @@ class HoldingStep:
             hd1 = alt_cmd_rate
         psi1 = wrap_pi(psi1)
         return (n, e, psi1, v1, w1, h1, hd1)
+
+    def step_planar(
+        self,
+        north_m: float,
+        east_m: float,
+        heading_rad: float,
+        speed_mps: float,
+        turn_rate_rad_s: float,
+        commands: Iterable[Any],
+    ) -> tuple[float, float, float, float, float]:
+        """(north, east, ψ, V, ω) after :meth:`step` once per command of ``commands`` (each
+        with ``speed_mps`` and ``turn_rate_rad_s``, held ``dt_s``): the planar channels of
+        (4.2)-(4.3) only, :meth:`step`'s arithmetic in its order (bit-identical), without a
+        state tuple per step — the dead-time predictor's loop (uavform.prediction)."""
+        n, e, psi, v, w = north_m, east_m, heading_rad, speed_mps, turn_rate_rad_s
+        cos, sin, wrap = math.cos, math.sin, wrap_pi
+        a1, b1, c1 = self._end
+        dt = self.dt_s
+        nodes = self._nodes
+        if len(nodes) == 3:  # one sub-interval (the predictor's): the nodes unrolled
+            (h0, s0, a0, b0), (h1, s1, a_1, b_1), (h2, s2, a2, b2) = nodes
+            fmod, pi, two_pi = math.fmod, math.pi, TWO_PI
+            for cmd in commands:
+                vc, wc = cmd.speed_mps, cmd.turn_rate_rad_s
+                dv = v - vc
+                dw = w - wc
+                vs = h0 * (vc + dv * a0)
+                ps = psi + wc * s0 + dw * b0
+                n += vs * cos(ps)
+                e += vs * sin(ps)
+                vs = h1 * (vc + dv * a_1)
+                ps = psi + wc * s1 + dw * b_1
+                n += vs * cos(ps)
+                e += vs * sin(ps)
+                vs = h2 * (vc + dv * a2)
+                ps = psi + wc * s2 + dw * b2
+                n += vs * cos(ps)
+                e += vs * sin(ps)
+                v = vc + dv * a1
+                w = wc + dw * c1
+                # wrap_pi, inlined (this loop runs d̂/δT times an update)
+                psi = fmod(psi + wc * dt + dw * b1 + pi, two_pi)
+                if psi <= 0.0:
+                    psi += two_pi
+                psi -= pi
+            return n, e, psi, v, w
+        for cmd in commands:
+            vc, wc = cmd.speed_mps, cmd.turn_rate_rad_s
+            dv = v - vc
+            dw = w - wc
+            for wh, s, a, b in nodes:
+                vs = wh * (vc + dv * a)
+                ps = psi + wc * s + dw * b
+                n += vs * cos(ps)
+                e += vs * sin(ps)
+            v = vc + dv * a1
+            w = wc + dw * c1
+            psi = wrap(psi + wc * dt + dw * b1)
+        return n, e, psi, v, w

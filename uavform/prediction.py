@@ -28,14 +28,14 @@ def extrapolate(state: VehicleState, horizon_s: float) -> VehicleState:
         return state
     v, w = state.speed_mps, state.turn_rate_rad_s
     psi = state.heading_rad
-    dpsi = w * horizon_s
     dn, de = arc_displacement(v, w, psi, horizon_s)
-    return VehicleState(
+    # finite from a finite state (issue 11: no re-validation on the per-step path)
+    return VehicleState._trusted(
         state.t_s + horizon_s,
         state.north_m + dn,
         state.east_m + de,
         state.alt_m + state.climb_rate_mps * horizon_s,
-        wrap_pi(psi + dpsi),
+        wrap_pi(psi + w * horizon_s),
         v,
         w,
         state.climb_rate_mps,
@@ -48,20 +48,17 @@ def predict_own(
     state: VehicleState, in_flight: Sequence[HoldCommand], dt_s: float, model: HoldingStep
 ) -> VehicleState:
     """The own state after the in-flight commands have acted, one per ``dt_s`` in order,
-    through the assumed holding model ``model`` (a :class:`HoldingStep` over ``dt_s``)."""
-    x = (
+    through the assumed holding model ``model`` (a :class:`HoldingStep` over ``dt_s``;
+    altitude not predicted)."""
+    n, e, psi, v, w = model.step_planar(
         state.north_m,
         state.east_m,
         state.heading_rad,
         state.speed_mps,
         state.turn_rate_rad_s,
-        state.alt_m,
-        state.climb_rate_mps,
+        in_flight,
     )
-    for cmd in in_flight:
-        x = model.step(x, cmd.speed_mps, cmd.turn_rate_rad_s, x[5], 0.0)
-    n, e, psi, v, w, _, _ = x
-    return VehicleState(
+    return VehicleState._trusted(
         state.t_s + dt_s * len(in_flight),
         n,
         e,

@@ -241,70 +241,87 @@ class HoldAutopilotLaw:
         """The outer loops over ``dt_s`` (the FDM period, or the control period when the
         inner loops run faster): altitude governor → climb rate → pitch demand, throttle on
         the energy-rate error, turn rate → bank demand (before the slew)."""
+        # (the limits, gains and sample fields read once into locals and the clips written
+        # out: this runs every control period of every aircraft — the same arithmetic)
         g, lim = self.gains, self.limits
+        v_min, v_max = lim.min_airspeed_mps, lim.max_airspeed_mps
+        sink, climb = lim.max_sink_rate_mps, lim.max_climb_rate_mps
+        roll = s.roll_rad
         v = max(s.airspeed_mps, 1.0)
-        ground = self.ground_referenced and s.ground_speed_mps is not None
+        gs = s.ground_speed_mps
+        ground = self.ground_referenced and gs is not None
         # ground referenced: the speed command is a ground speed, flown as the airspeed
         # that gives it with the wind of now (V_air − V_ground along the track)
-        v_g = max(s.ground_speed_mps, 1.0) if ground else v  # type: ignore[arg-type]
+        v_g = max(gs, 1.0) if ground else v  # type: ignore[arg-type]
         want = cmd.speed_mps + (v - v_g) if ground else cmd.speed_mps
         # --- speed target: never below the stall margin, which a bank raises by √n
         # (n = 1/cos φ: the load factor of a level turn)
-        cos_phi = max(math.cos(s.roll_rad), 0.5)
-        floor = lim.min_airspeed_mps / math.sqrt(cos_phi)
-        v_c = _clip(want, min(floor, lim.max_airspeed_mps), lim.max_airspeed_mps)
+        cos_phi = max(math.cos(roll), 0.5)
+        floor = v_min / math.sqrt(cos_phi)
+        lo = min(floor, v_max)
+        v_c = lo if want < lo else v_max if want > v_max else want
         # --- altitude governor → climb-rate demand
-        if self._alt_ref is None:
-            self._alt_ref = s.alt_m
-        step = _clip(cmd.alt_m - self._alt_ref, -lim.max_sink_rate_mps * dt_s,
-                     lim.max_climb_rate_mps * dt_s)  # fmt: skip
-        self._alt_ref += step
+        alt_ref = self._alt_ref
+        if alt_ref is None:
+            alt_ref = s.alt_m
+        d_alt, lo, hi = cmd.alt_m - alt_ref, -sink * dt_s, climb * dt_s
+        step = lo if d_alt < lo else hi if d_alt > hi else d_alt
+        self._alt_ref = alt_ref = alt_ref + step
         ref_rate = step / dt_s
-        climb_c = _clip(g.alt_p_per_s * (self._alt_ref - s.alt_m) + ref_rate,
-                        -lim.max_sink_rate_mps, lim.max_climb_rate_mps)  # fmt: skip
+        climb_c = g.alt_p_per_s * (alt_ref - s.alt_m) + ref_rate
+        climb_c = -sink if climb_c < -sink else climb if climb_c > climb else climb_c
         # speed priority while the throttle cannot close the speed error
         excess = abs(v_c - v) - g.speed_priority_deadband_mps
-        if self._thr_at and (v_c - v) * self._thr_at > 0.0 and excess > 0.0:
-            climb_c = _clip(climb_c - g.speed_priority_per_s * excess * self._thr_at,
-                            -lim.max_sink_rate_mps, lim.max_climb_rate_mps)  # fmt: skip
+        thr_at = self._thr_at
+        if thr_at and (v_c - v) * thr_at > 0.0 and excess > 0.0:
+            climb_c = climb_c - g.speed_priority_per_s * excess * thr_at
+            climb_c = -sink if climb_c < -sink else climb if climb_c > climb else climb_c
         # stall protection: below the (unbanked) speed floor, trade height for speed, past
         # the sink limit if need be (a downdraught the aircraft cannot outclimb)
-        if v < lim.min_airspeed_mps:
-            climb_c = min(climb_c, -g.stall_descent_per_s * (lim.min_airspeed_mps - v))
+        if v < v_min:
+            climb_c = min(climb_c, -g.stall_descent_per_s * (v_min - v))
         # --- climb rate → pitch (PI), lift compensation in a bank
         e_climb = climb_c - s.climb_rate_mps
-        gamma_c = math.asin(_clip(climb_c / v, -0.5, 0.5))
+        r = climb_c / v
+        gamma_c = math.asin(-0.5 if r < -0.5 else 0.5 if r > 0.5 else r)
         lift_ff = g.turn_pitch_ff_rad * (1.0 / cos_phi - 1.0)
-        pitch_c = gamma_c + self._i_climb + g.climb_p_rad_per_mps * e_climb + lift_ff
-        pitch_hi = lim.max_pitch_rad
-        if v < lim.min_airspeed_mps:
-            shortfall = lim.min_airspeed_mps - v
+        i_climb = self._i_climb
+        pitch_c = gamma_c + i_climb + g.climb_p_rad_per_mps * e_climb + lift_ff
+        pitch_lo, pitch_hi = lim.min_pitch_rad, lim.max_pitch_rad
+        if v < v_min:
+            shortfall = v_min - v
             pitch_hi = min(pitch_hi, self._trim[1] - g.stall_pitch_rad_per_mps * shortfall)
-        pitch_sat = _clip(pitch_c, lim.min_pitch_rad, pitch_hi)
+        pitch_sat = pitch_lo if pitch_c < pitch_lo else pitch_hi if pitch_c > pitch_hi else pitch_c
         if pitch_sat == pitch_c or (pitch_c > pitch_sat) != (e_climb > 0.0):
-            self._i_climb = _clip(self._i_climb + g.climb_i_rad_per_m * e_climb * dt_s,
-                                  lim.min_pitch_rad, lim.max_pitch_rad)  # fmt: skip
+            i_climb = i_climb + g.climb_i_rad_per_m * e_climb * dt_s
+            lo, hi = lim.min_pitch_rad, lim.max_pitch_rad
+            self._i_climb = lo if i_climb < lo else hi if i_climb > hi else i_climb
         # --- throttle on the specific total-energy rate error (TECS-like): the speed error
         # plus the climb-rate deficit weighted g/V, so a sinking aircraft adds power even
         # when it is at or above its speed target (PI + climb feed-forward)
         e_v = (v_c - v) + (GRAVITY_MPS2 / v) * e_climb
         thr = self._i_speed + g.speed_p_per_mps * e_v + g.climb_throttle_ff_per_mps * climb_c
-        thr_sat = _clip(thr, lim.min_throttle, lim.max_throttle)
+        lo, hi = lim.min_throttle, lim.max_throttle
+        thr_sat = lo if thr < lo else hi if thr > hi else thr
         if thr_sat == thr or (thr > thr_sat) != (e_v > 0.0):
             self._i_speed += g.speed_i_per_m * e_v * dt_s
-        self._thr_at = 1 if thr > lim.max_throttle else -1 if thr < lim.min_throttle else 0
+        self._thr_at = 1 if thr > hi else -1 if thr < lo else 0
         # --- turn rate → bank (coordinated-turn feed-forward + PI)
         # (ground referenced: the course rate, whose coordinated-turn bank is atan(χ̇·V_g/g))
-        w_max = GRAVITY_MPS2 * math.tan(lim.bank_limit_rad) / v_g
-        w_c = _clip(cmd.turn_rate_rad_s, -w_max, w_max)
+        bank_lim = lim.bank_limit_rad
+        w_max = GRAVITY_MPS2 * math.tan(bank_lim) / v_g
+        w_c = cmd.turn_rate_rad_s
+        w_c = -w_max if w_c < -w_max else w_max if w_c > w_max else w_c
         # P on the heading rate (smooth), I on the course rate when ground referenced (it
         # trims out what the wind does to the turn, slowly: GNSS rates are noisy)
         e_w = w_c - s.heading_rate_rad_s
         e_i = w_c - s.course_rate_rad_s if ground else e_w  # type: ignore[operator]
-        bank = math.atan(w_c * v_g / GRAVITY_MPS2) + g.turn_p_rad_per_rad_s * e_w + self._i_turn
-        bank_sat = _clip(bank, -lim.bank_limit_rad, lim.bank_limit_rad)
+        i_turn = self._i_turn
+        bank = math.atan(w_c * v_g / GRAVITY_MPS2) + g.turn_p_rad_per_rad_s * e_w + i_turn
+        bank_sat = -bank_lim if bank < -bank_lim else bank_lim if bank > bank_lim else bank
         if bank_sat == bank or (bank > bank_sat) != (e_i > 0.0):
-            self._i_turn = _clip(self._i_turn + g.turn_i_rad_per_rad * e_i * dt_s, -0.2, 0.2)
+            i_turn = i_turn + g.turn_i_rad_per_rad * e_i * dt_s
+            self._i_turn = -0.2 if i_turn < -0.2 else 0.2 if i_turn > 0.2 else i_turn
         return Demands(bank_sat, pitch_sat, thr_sat, w_c, climb_c)
 
     def inner(self, dt_s: float, s: AirframeSample, d: Demands) -> Surfaces:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import functools
 import math
 import os
 import shutil
@@ -98,8 +99,10 @@ def _native_stdout_to_stderr() -> Iterator[None]:
         os.close(saved)
 
 
+@functools.cache
 def available_aircraft() -> tuple[str, ...]:
-    """The aircraft the installed JSBSim bundles."""
+    """The aircraft the installed JSBSim bundles (listed once a process: ≈ 1 ms of
+    directory reads, paid by every aircraft loaded before)."""
     root = os.path.join(jsbsim.get_default_root_dir(), "aircraft")
     return tuple(
         sorted(d for d in os.listdir(root) if os.path.isfile(os.path.join(root, d, d + ".xml")))
@@ -137,14 +140,24 @@ def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
 AUTOPILOT_SYSTEM = Path(__file__).with_name("uavform_autopilot.xml")
 
 
-_AUGMENTED: dict[str, str] = {}  # aircraft → this process's private aircraft directory
+#: aircraft ("+contacts": with its ground contacts) → this process's private aircraft directory
+_AUGMENTED: dict[str, str] = {}
 
 
-def _aircraft_root_with_autopilot(aircraft: str) -> str:
+def _aircraft_root_with_autopilot(aircraft: str, ground_contacts: bool = False) -> str:
     """A private aircraft directory (this process's, removed at its exit) holding a copy of
     the bundled model with :data:`AUTOPILOT_SYSTEM` loaded before the model's own systems,
-    so that its surface commands reach the model's control laws in the same FDM step."""
-    root = _AUGMENTED.get(aircraft)
+    so that its surface commands reach the model's control laws in the same FDM step.
+
+    The copy has no ground contacts (gear, wing tips): a lockstep aircraft only flies — it
+    starts in the air (≥ 30 m, trimmed airborne) and a crash ends its run the period its
+    height above ground reaches 0 (:class:`~sim.jsbsim.vehicle.JsbsimVehicle`); airborne the
+    contacts add exactly nothing (no compression, no force: the same trajectory to the
+    bit, tests/sim/test_jsbsim.py) but cost ≈ 1.35 µs of each ≈ 10 µs FDM step, for the
+    ground query of every contact point.  (The SITL plant flies the bundled model.)
+    ``ground_contacts``: keep them (the test that they change nothing)."""
+    key = f"{aircraft}+contacts" if ground_contacts else aircraft
+    root = _AUGMENTED.get(key)
     if root is not None and os.path.isfile(os.path.join(root, aircraft, f"{aircraft}.xml")):
         return root
     src = Path(jsbsim.get_default_root_dir()) / "aircraft" / aircraft
@@ -161,8 +174,12 @@ def _aircraft_root_with_autopilot(aircraft: str) -> str:
         len(top),
     )
     top.insert(first, ET.Element("system", file=AUTOPILOT_SYSTEM.name))
+    if not ground_contacts:
+        for ground in top.iter("ground_reactions"):
+            for contact in ground.findall("contact"):
+                ground.remove(contact)
     tree.write(dst / f"{aircraft}.xml", encoding="utf-8", xml_declaration=True)
-    _AUGMENTED[aircraft] = root
+    _AUGMENTED[key] = root
     return root
 
 
@@ -273,7 +290,9 @@ class JsbsimAircraft:
         self._get = tuple(self._c[k].get_double_value for k in _COMMANDS)
         if inner_loops:
             self._demand = tuple(pm.get_node(p, False).set_double_value for p in _DEMANDS)
-        self._run = fdm.run
+        #: one FDM step of ``dt_s`` (JSBSim's bound method: what :meth:`run` calls, for
+        #: the loops that step many times)
+        self.fdm_run = self._run = fdm.run
         self.trim: Trim | None = None
 
     def initialise(
@@ -390,10 +409,9 @@ class JsbsimAircraft:
 
     def local(self, raw: tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
         """(north_m, east_m, alt_m above home, v_north, v_east, v_down in m/s)."""
-        _vt, vn, ve, vd, lat, lon, alt, *_ = raw
-        alt_m = alt * FT_M
-        n, e = self._geo.north_east(lat, lon, alt_m)
-        return n, e, alt_m - self.home.alt_amsl_m, vn * FT_M, ve * FT_M, vd * FT_M
+        alt_m = raw[6] * FT_M
+        n, e = self._geo.north_east(raw[4], raw[5], alt_m)
+        return n, e, alt_m - self.home.alt_amsl_m, raw[1] * FT_M, raw[2] * FT_M, raw[3] * FT_M
 
     def height_agl_m(self) -> float:
         return self._n["agl"].get_double_value() * FT_M

@@ -36,6 +36,7 @@ from uavform.types import (
     Saturation,
     VehicleLimits,
     VehicleState,
+    all_finite,
     wrap_pi,
 )
 
@@ -163,17 +164,24 @@ class JsbsimVehicle:
         return self.latest_state()
 
     def latest_state(self) -> VehicleState:
-        if self._state is None:
+        st = self._state
+        if st is None:
             n, e, alt, vn, ve, vd = self.air.local(self._raw)
             v = math.hypot(vn, ve)
             w = self._reported_rate
             v0, w0 = self._prev
             dt = self.dt_s
             vdot, wdot = ((v - v0) / dt, (w - w0) / dt) if self._k else (0.0, 0.0)
-            self._state = VehicleState(
-                self.t_s, n, e, alt, math.atan2(ve, vn), v, w, -vd, vdot, wdot
-            )
-        return self._state
+            psi = math.atan2(ve, vn)
+            t, climb = self.t_s, -vd
+            # the FDM's numbers are checked finite (the checks of the validating
+            # constructor, which names a bad one) without the frozen class's field stores
+            if all_finite(t, n, e, alt, psi, v, w, climb, vdot, wdot):
+                st = VehicleState._trusted(t, n, e, alt, psi, v, w, climb, vdot, wdot)
+            else:
+                st = VehicleState(t, n, e, alt, psi, v, w, climb, vdot, wdot)
+            self._state = st
+        return st
 
     # -- lockstep -----------------------------------------------------------------
     def advance(self) -> None:
@@ -195,7 +203,7 @@ class JsbsimVehicle:
         course0 = math.atan2(raw[2], raw[1])
         if air.inner_loops:  # the inner loops are JSBSim's: no Python per FDM step
             air.demand(demands)
-            run = air.run
+            run = air.fdm_run  # JSBSim's own step, no Python frame between
             for _ in range(self.steps):
                 run()
         else:

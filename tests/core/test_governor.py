@@ -90,3 +90,11 @@ def test_off_by_default_and_bad_settings_name_the_field():
         with pytest.raises(InvalidValueError) as err:
             GovernorSettings(**kw)
         assert err.value.field == field
+
+
+def test_a_non_finite_formation_is_refused_naming_the_field():
+    """The governor's set point is built without re-validation; a NaN (an overflow, a bad
+    state) still raises the set point's own error."""
+    with pytest.raises(InvalidValueError) as err:
+        govern(math.nan, SP.bearing_rad, SP, None, ON, DT)
+    assert err.value.field == "range_m"

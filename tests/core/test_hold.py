@@ -73,3 +73,12 @@ def test_speed_rate_limits_keep_the_integrator_with_the_vehicle():
     assert mem.speed_ref_mps == pytest.approx(20.04) and sat.speed
     cmd, mem, sat = m.map(ExtendedInput(0.5, 0.0), state(), 100.0, mem)
     assert mem.speed_ref_mps == pytest.approx(20.09) and not sat.speed  # within: untouched
+
+
+def test_a_non_finite_command_is_refused_naming_the_field():
+    """The command is built without re-validation when finite; a NaN still raises its own
+    error."""
+    m = HoldMapper(LIM, 0.1)
+    with pytest.raises(InvalidValueError) as err:
+        m.map(ExtendedInput(0.0, 0.0), state(), math.nan, m.reset(state()))
+    assert err.value.field == "alt_m"

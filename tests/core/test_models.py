@@ -137,3 +137,19 @@ def test_bad_step_settings():
         HoldingStep(P, 0.0)
     with pytest.raises(InvalidValueError, match="substeps"):
         HoldingStep(P, 0.1, 0)
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_planar_steps_are_step_to_the_bit(substeps):
+    """HoldingStep.step_planar (the dead-time predictor's loop) is step() once per command,
+    planar channels, bit for bit — the unrolled one-interval form and the general one."""
+    rng = np.random.default_rng(7)
+    model = HoldingStep(HoldingParams(0.4, 0.21, 0.0, 0.0), 0.05, substeps)
+    cmds = [
+        HoldCommand(float(v), float(w), 100.0)
+        for v, w in zip(rng.uniform(15, 35, 40), rng.uniform(-0.5, 0.5, 40), strict=True)
+    ]
+    x = (12.0, -40.0, 3.1, 27.0, 0.3, 100.0, 0.0)  # heading near π: the wrap is exercised
+    for c in cmds:
+        x = model.step(x, c.speed_mps, c.turn_rate_rad_s, x[5], 0.0)
+    assert model.step_planar(12.0, -40.0, 3.1, 27.0, 0.3, cmds) == x[:5]

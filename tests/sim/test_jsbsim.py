@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pymap3d
@@ -147,6 +148,30 @@ def test_private_aircraft_copy_is_made_again_when_gone():
     veh.send(HoldCommand(25.0, 0.0, 300.0))
     veh.advance()
     assert fdm._aircraft_root_with_autopilot("J3Cub") != root
+
+
+def test_ground_contacts_dropped_from_the_private_copy_change_nothing_airborne(monkeypatch):
+    """The private copy has no ground contacts (they cost ≈ 14 % of an FDM step, and a
+    lockstep aircraft never touches the ground); airborne, a copy that keeps them flies
+    the same trajectory to the bit — a descent to 40 m and a max-rate reversal included."""
+    root = fdm._aircraft_root_with_autopilot("J3Cub")
+    xml = (Path(root) / "J3Cub" / "J3Cub.xml").read_text()
+    assert "<contact" not in xml and "uavform_autopilot.xml" in xml
+    plan = [
+        (0.0, HoldCommand(25.0, 0.0, 300.0)),
+        (3.0, HoldCommand(30.0, 0.5, 40.0)),
+        (40.0, HoldCommand(22.0, -0.5, 60.0)),
+    ]
+    _, without = _fly(plan, 60.0, alt0=80.0)
+    assert without[:, 3].min() < 45.0  # it did fly low
+    original = fdm._aircraft_root_with_autopilot
+    monkeypatch.setattr(
+        fdm, "_aircraft_root_with_autopilot", lambda a: original(a, ground_contacts=True)
+    )
+    kept = fdm._aircraft_root_with_autopilot("J3Cub")
+    assert "<contact" in (Path(kept) / "J3Cub" / "J3Cub.xml").read_text()
+    _, with_contacts = _fly(plan, 60.0, alt0=80.0)
+    assert np.array_equal(without, with_contacts)
 
 
 def test_reported_state_is_kinematically_consistent():

@@ -52,6 +52,7 @@ class FollowerAgent:
 
     __slots__ = (
         "controller",
+        "direct",
         "every",
         "fallback",
         "fallback_kinds",
@@ -108,6 +109,12 @@ class FollowerAgent:
         self.leader_kind = getattr(self.controller, "leader_input", VehicleState)
         self.setpoint_kind = getattr(self.controller, "setpoint_input", None)
         self.kinds = (self.leader_kind, self.setpoint_kind)
+        #: the law reads the leader's state and an (l, η) set point as they are (what
+        #: :meth:`_law` would hand it): called directly
+        self.direct = self.leader_kind is VehicleState and self.setpoint_kind in (
+            None,
+            FormationSetpoint,
+        )
         #: the reference governor (uavform.governor), None when it is off
         gov = spec.controller.governor
         self.governor = gov if gov.enabled else None
@@ -188,9 +195,12 @@ class FollowerAgent:
                 st_ctrl.north_m, st_ctrl.east_m, st_ctrl.heading_rad,
             )  # fmt: skip
             sp, self.gov_memory = govern(rng, brg, sp, self.gov_memory, gov, self.period_s)
-        res = self._law(
-            self.controller, self.memory, self.kinds, t, t_ctrl, st_ctrl, lst, sp, board
-        )
+        if self.direct and type(sp) is FormationSetpoint:  # the law takes them as they are
+            res = self.controller.step(t_ctrl, st_ctrl, lst, sp, self.memory)
+        else:
+            res = self._law(
+                self.controller, self.memory, self.kinds, t, t_ctrl, st_ctrl, lst, sp, board
+            )
         self.memory = res.memory
         if self.fallback is not None:
             fres = self._law(
