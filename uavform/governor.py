@@ -26,10 +26,19 @@ is transparent.  Off (the thesis reproductions) when ``max_range_error_m`` is 0.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, all_finite, require_finite, wrap_pi
+
+from uavform.types import (
+    FormationSetpoint,
+    all_finite,
+    require_finite,
+    trusted_constructor,
+    wrap_pi,
+)
 
 #: the bearings a FormationSetpoint admits (4.5): abeam of or behind the leader
 _ETA_MIN, _ETA_MAX = 0.5 * math.pi, 1.5 * math.pi
@@ -75,43 +84,23 @@ class GovernorMemory:
     range_rate_mps: float
     bearing_rad: float
     bearing_rate_rad_s: float
+    #: GovernorMemory(...) unchecked (uavform.types.trusted_constructor)
+    _trusted: ClassVar[Callable[..., GovernorMemory]]
 
 
-# Per-step results without a frozen dataclass's ``object.__setattr__`` per field or the set
-# point's re-validation (issue 11: values this module has just computed valid): a plain class
-# with the same slots, filled, then made the frozen class (Python checks the layouts match).
-_SetpointFill = type("_SetpointFill", (), {"__slots__": FormationSetpoint.__slots__})
-_MemoryFill = type("_MemoryFill", (), {"__slots__": GovernorMemory.__slots__})
+GovernorMemory._trusted = staticmethod(trusted_constructor(GovernorMemory))
 
 
 def _setpoint(
     l_v: float, e_v: float, alt_offset_m: float, l_dot: float, e_dot: float, l_acc: float,
     e_acc: float,
 ) -> FormationSetpoint:  # fmt: skip
-    """FormationSetpoint(l_v, e_v, ...) for l_v ≥ 1, e_v ∈ [π/2, 3π/2] (govern's clips); a
-    non-finite value (an overflow) goes through the validating constructor, which names it."""
+    """FormationSetpoint(l_v, e_v, ...) for l_v ≥ 1, e_v ∈ [π/2, 3π/2] (govern's clips),
+    unchecked (issue 11); a non-finite value (an overflow) goes through the validating
+    constructor, which names it."""
     if not all_finite(l_v, e_v, alt_offset_m, l_dot, e_dot, l_acc, e_acc):
         return FormationSetpoint(l_v, e_v, alt_offset_m, l_dot, e_dot, l_acc, e_acc)
-    sp = _SetpointFill()
-    sp.range_m = l_v
-    sp.bearing_rad = e_v
-    sp.alt_offset_m = alt_offset_m
-    sp.range_rate_mps = l_dot
-    sp.bearing_rate_rad_s = e_dot
-    sp.range_accel_mps2 = l_acc
-    sp.bearing_accel_rad_s2 = e_acc
-    sp.__class__ = FormationSetpoint
-    return sp  # type: ignore[return-value]
-
-
-def _memory(l_v: float, l_dot: float, e_v: float, e_dot: float) -> GovernorMemory:
-    m = _MemoryFill()
-    m.range_m = l_v
-    m.range_rate_mps = l_dot
-    m.bearing_rad = e_v
-    m.bearing_rate_rad_s = e_dot
-    m.__class__ = GovernorMemory
-    return m  # type: ignore[return-value]
+    return FormationSetpoint._trusted(l_v, e_v, alt_offset_m, l_dot, e_dot, l_acc, e_acc)
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -168,4 +157,4 @@ def govern(
     l_v = max(l_v, 1.0)
     e_v = _clip(e_v % (2.0 * math.pi), _ETA_MIN, _ETA_MAX)
     sp = _setpoint(l_v, e_v, desired.alt_offset_m, l_dot, e_dot, l_acc, e_acc)
-    return sp, _memory(l_v, l_dot, e_v, e_dot)
+    return sp, GovernorMemory._trusted(l_v, l_dot, e_v, e_dot)

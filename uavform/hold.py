@@ -27,10 +27,13 @@ or a command clipped.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
+
+from uavform.errors import InvalidValueError
 
 from uavform.controllers.base import ExtendedInput, VelocityInput
-from uavform.errors import InvalidValueError
 from uavform.types import (
     HoldCommand,
     Saturation,
@@ -38,6 +41,7 @@ from uavform.types import (
     VehicleState,
     all_finite,
     require_finite,
+    trusted_constructor,
 )
 
 
@@ -92,15 +96,15 @@ class HoldMemory:
     speed_ref_mps: float
     turn_des_rad_s: float = 0.0
     turn_des_rate_rad_s2: float = 0.0
+    #: HoldMemory(...) unchecked (uavform.types.trusted_constructor)
+    _trusted: ClassVar[Callable[..., HoldMemory]]
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-# the per-step results without a frozen dataclass's ``object.__setattr__`` per field (issue
-# 11): a plain class with the same slots, filled, then made the frozen class
-_MemoryFill = type("_MemoryFill", (), {"__slots__": HoldMemory.__slots__})
+HoldMemory._trusted = staticmethod(trusted_constructor(HoldMemory))
 
 
 def _result(
@@ -113,12 +117,7 @@ def _result(
         if all_finite(vc, wc, alt_m)
         else HoldCommand(vc, wc, alt_m)
     )
-    m = _MemoryFill()
-    m.speed_ref_mps = ref
-    m.turn_des_rad_s = wd
-    m.turn_des_rate_rad_s2 = wdot
-    m.__class__ = HoldMemory
-    return cmd, m  # type: ignore[return-value]
+    return cmd, HoldMemory._trusted(ref, wd, wdot)
 
 
 class HoldMapper:

@@ -12,9 +12,11 @@ the edges — configuration, messages, users — not on every step).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass, fields
 from enum import Enum
 from math import fmod, pi
+from typing import Any, ClassVar
 
 from uavform.errors import InvalidValueError
 
@@ -22,15 +24,41 @@ TWO_PI = 2.0 * math.pi
 
 
 def fill_class(cls: type) -> type:
-    """A plain class with exactly the slots of the frozen slots dataclass ``cls``, for
-    ``_trusted`` constructors: they fill one with ordinary attribute stores and then make it
-    a ``cls`` (``obj.__class__ = cls``; Python checks the two layouts are the same).  The
-    frozen class's own ``__init__`` stores through ``object.__setattr__``, field by field,
-    which costs several times more on the per-step paths (issue 11)."""
+    """A plain class with exactly the slots of the frozen slots dataclass ``cls``: a
+    :func:`trusted_constructor` fills one with ordinary attribute stores and then makes it a
+    ``cls`` (``obj.__class__ = cls``; Python checks the two layouts are the same)."""
     slots = tuple(getattr(cls, "__slots__", ()))
     if slots != tuple(f.name for f in fields(cls)):
         raise TypeError(f"{cls.__name__}: slots {slots} are not its fields (slots=True)")
     return type(f"_{cls.__name__}Fill", (), {"__slots__": slots})
+
+
+def trusted_constructor(cls: type) -> Callable[..., Any]:
+    """``cls(*values)`` for the frozen slots dataclass ``cls`` without its checks and without
+    its ``__init__``'s ``object.__setattr__`` per field — for the per-step paths inside the
+    package that have just computed the values valid (issue 11: validation at the edges).
+    Generated for the class's fields, in order and with their defaults, as dataclasses
+    generates ``__init__``: it fills a :func:`fill_class` twin and makes it a ``cls``, several
+    times cheaper than the checked constructor.  Installed as ``cls._trusted``."""
+    fs = fields(cls)
+    ns: dict[str, Any] = {"_fill": fill_class(cls), "_cls": cls}
+    first_default = len(fs)  # the trailing fields with plain defaults keep them
+    while first_default and fs[first_default - 1].default is not MISSING:
+        first_default -= 1
+    names = [f.name for f in fs[:first_default]]
+    for i, f in enumerate(fs[first_default:], first_default):
+        ns[f"_default{i}"] = f.default
+        names.append(f"{f.name}=_default{i}")
+    stores = "".join(f"    o.{f.name} = {f.name}\n" for f in fs)
+    src = (
+        f"def _trusted({', '.join(names)}):\n    o = _fill()\n{stores}"
+        "    o.__class__ = _cls\n    return o\n"
+    )
+    exec(src, ns)  # built from the class's own field names only
+    fn = ns["_trusted"]
+    fn.__qualname__ = f"{cls.__name__}._trusted"
+    fn.__doc__ = f"{cls.__name__}(...) of values known valid, without the checks (hot paths)."
+    return fn
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -125,19 +153,8 @@ class Pose:
         if not all_finite(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad):
             require_finite(self)
 
-    @classmethod
-    def _trusted(
-        cls, t_s: float, north_m: float, east_m: float, alt_m: float, heading_rad: float
-    ) -> Pose:
-        """A Pose of values known finite, without the checks (hot paths)."""
-        p = _PoseFill()
-        p.t_s = t_s
-        p.north_m = north_m
-        p.east_m = east_m
-        p.alt_m = alt_m
-        p.heading_rad = heading_rad
-        p.__class__ = Pose
-        return p  # type: ignore[return-value]
+    #: Pose(t_s, north_m, east_m, alt_m, heading_rad) unchecked (:func:`trusted_constructor`)
+    _trusted: ClassVar[Callable[..., Pose]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,34 +194,8 @@ class VehicleState:
         ):
             require_finite(self)
 
-    @classmethod
-    def _trusted(
-        cls,
-        t_s: float,
-        north_m: float,
-        east_m: float,
-        alt_m: float,
-        heading_rad: float,
-        speed_mps: float,
-        turn_rate_rad_s: float,
-        climb_rate_mps: float,
-        speed_rate_mps2: float,
-        turn_accel_rad_s2: float,
-    ) -> VehicleState:
-        """A state of values known finite, without the checks (hot paths; every field)."""
-        s = _StateFill()
-        s.t_s = t_s
-        s.north_m = north_m
-        s.east_m = east_m
-        s.alt_m = alt_m
-        s.heading_rad = heading_rad
-        s.speed_mps = speed_mps
-        s.turn_rate_rad_s = turn_rate_rad_s
-        s.climb_rate_mps = climb_rate_mps
-        s.speed_rate_mps2 = speed_rate_mps2
-        s.turn_accel_rad_s2 = turn_accel_rad_s2
-        s.__class__ = VehicleState
-        return s  # type: ignore[return-value]
+    #: VehicleState(...) unchecked, every field in order (:func:`trusted_constructor`)
+    _trusted: ClassVar[Callable[..., VehicleState]]
 
     def pose(self) -> Pose:
         return Pose._trusted(self.t_s, self.north_m, self.east_m, self.alt_m, self.heading_rad)
@@ -222,20 +213,13 @@ class HoldCommand:
         if not all_finite(self.speed_mps, self.turn_rate_rad_s, self.alt_m):
             require_finite(self)
 
-    @classmethod
-    def _trusted(cls, speed_mps: float, turn_rate_rad_s: float, alt_m: float) -> HoldCommand:
-        """A command of values known finite, without the checks (hot paths)."""
-        c = _CommandFill()
-        c.speed_mps = speed_mps
-        c.turn_rate_rad_s = turn_rate_rad_s
-        c.alt_m = alt_m
-        c.__class__ = HoldCommand
-        return c  # type: ignore[return-value]
+    #: HoldCommand(speed_mps, turn_rate_rad_s, alt_m) unchecked (:func:`trusted_constructor`)
+    _trusted: ClassVar[Callable[..., HoldCommand]]
 
 
-_PoseFill = fill_class(Pose)
-_StateFill = fill_class(VehicleState)
-_CommandFill = fill_class(HoldCommand)
+Pose._trusted = staticmethod(trusted_constructor(Pose))
+VehicleState._trusted = staticmethod(trusted_constructor(VehicleState))
+HoldCommand._trusted = staticmethod(trusted_constructor(HoldCommand))
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,6 +306,9 @@ class FormationSetpoint:
                 "its leader (4.5); for other offsets use {forward_m, right_m}",
             )
 
+    #: FormationSetpoint(...) unchecked (:func:`trusted_constructor`)
+    _trusted: ClassVar[Callable[..., FormationSetpoint]]
+
     def to_offset(self) -> LeaderFrameOffset:
         """(l, η) → (Δx, Δy) in the leader's frame: Δx = l cos η, Δy = l sin η."""
         return LeaderFrameOffset(
@@ -329,6 +316,9 @@ class FormationSetpoint:
             self.range_m * math.sin(self.bearing_rad),
             self.alt_offset_m,
         )
+
+
+FormationSetpoint._trusted = staticmethod(trusted_constructor(FormationSetpoint))
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,6 +8,8 @@ from hypothesis import strategies as st
 from uavform.controllers.base import ControllerStep, Event, ExtendedInput
 from uavform.controllers.robust import LeaderTrack
 from uavform.errors import InvalidValueError
+from uavform.governor import GovernorMemory
+from uavform.hold import HoldMemory
 from uavform.types import (
     NO_SATURATION,
     FormationSetpoint,
@@ -18,6 +20,7 @@ from uavform.types import (
     VehicleLimits,
     VehicleState,
     fill_class,
+    trusted_constructor,
     wrap_2pi,
     wrap_pi,
 )
@@ -123,6 +126,10 @@ def test_frozen():
         (HoldCommand, (20.0, -0.1, 1000.0)),
         (ExtendedInput, (0.3, -0.2)),
         (LeaderTrack, (1.0, 150.0, 20.0, 3.1, -17.0, 0.5, 0.1, 7)),
+        (FormationSetpoint, (100.0, 3.9, 5.0, 0.1, -0.01, 0.02, 0.003)),
+        (GovernorMemory, (80.0, 1.5, 3.5, -0.02)),
+        (HoldMemory, (20.0, 0.05, -0.01)),
+        (VehicleState, (1.0, 150.0, 20.0, 900.0, 3.1, 20.0, 0.01)),  # trailing defaults
     ],
 )
 def test_trusted_constructors_build_equal_frozen_values(cls, values):
@@ -146,6 +153,20 @@ def test_fill_class_refuses_a_class_whose_slots_are_not_its_fields():
         fill_class(NoSlots)
     twin = fill_class(Pose)
     assert twin.__slots__ == tuple(f.name for f in dataclasses.fields(Pose))
+    with pytest.raises(TypeError, match="slots"):
+        trusted_constructor(NoSlots)
+
+
+def test_trusted_constructor_keeps_only_trailing_plain_defaults():
+    """A field with a default_factory (ControllerStep.info) and every field before it are
+    required; the trailing plain defaults (plan = ()) are the class's."""
+    import inspect
+
+    params = inspect.signature(ControllerStep._trusted).parameters
+    assert [p.name for p in params.values() if p.default is inspect.Parameter.empty] == [
+        "output", "memory", "events", "info"
+    ]  # fmt: skip
+    assert params["plan"].default == ()
 
 
 def test_trusted_controller_step_equals_the_constructor():

@@ -19,11 +19,19 @@ What a controller sees of its leader is fixed by ``leader_input``: C1 and C2 rea
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
-from uavform.types import Pose, VehicleState, all_finite, fill_class, require_finite
+from uavform.types import (
+    Pose,
+    VehicleState,
+    all_finite,
+    fill_class,
+    require_finite,
+    trusted_constructor,
+)
 
 
 class OutputKind(Enum):
@@ -47,14 +55,8 @@ class ExtendedInput:
         if not all_finite(self.speed_rate_mps2, self.turn_rate_rad_s):
             require_finite(self)
 
-    @classmethod
-    def _trusted(cls, speed_rate_mps2: float, turn_rate_rad_s: float) -> ExtendedInput:
-        """An input of values known finite, without the checks (hot paths)."""
-        u = _ExtendedFill()
-        u.speed_rate_mps2 = speed_rate_mps2
-        u.turn_rate_rad_s = turn_rate_rad_s
-        u.__class__ = ExtendedInput
-        return u  # type: ignore[return-value]
+    #: ExtendedInput(speed_rate_mps2, turn_rate_rad_s) unchecked (trusted_constructor)
+    _trusted: ClassVar[Callable[..., ExtendedInput]]
 
     def as_tuple(self) -> tuple[float, float]:
         return (self.speed_rate_mps2, self.turn_rate_rad_s)
@@ -99,25 +101,15 @@ class ControllerStep:
     #: (dual-mode MPC, §5.3 step 2(d)); empty for controllers that do not predict.
     plan: tuple[tuple[float, float], ...] = ()
 
-    @classmethod
-    def _trusted(
-        cls,
-        output: ExtendedInput | VelocityInput,
-        memory: Any,
-        events: frozenset[Event],
-        info: dict[str, float],
-    ) -> ControllerStep:
-        """A step without a plan, built directly (the per-step path of C1-C3)."""
-        r = _StepFill()
-        r.output = output
-        r.memory = memory
-        r.events = events
-        r.info = info
-        r.plan = ()
-        r.__class__ = ControllerStep
-        return r  # type: ignore[return-value]
+    #: ControllerStep(output, memory, events, info, plan=()) unchecked (trusted_constructor):
+    #: the per-step path of C1-C3
+    _trusted: ClassVar[Callable[..., ControllerStep]]
 
 
+ExtendedInput._trusted = staticmethod(trusted_constructor(ExtendedInput))
+ControllerStep._trusted = staticmethod(trusted_constructor(ControllerStep))
+# the twins finish() (feedback_linearization) fills inline: the one step path that builds
+# both on every call of C1-C3
 _ExtendedFill = fill_class(ExtendedInput)
 _StepFill = fill_class(ControllerStep)
 

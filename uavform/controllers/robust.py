@@ -10,6 +10,7 @@ velocity obtained by an α-β tracker on the leader's pose samples — the contr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -21,10 +22,11 @@ from uavform.controllers._formation import (
     g_solve,
     vk_squared_term,
 )
-from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, Pose, VehicleState, fill_class, wrap_pi
+
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
+from uavform.types import FormationSetpoint, Pose, VehicleState, trusted_constructor, wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,30 +57,8 @@ class LeaderTrack:
     turn_rate_rad_s: float
     samples: int
 
-    @classmethod
-    def _trusted(
-        cls,
-        t_s: float,
-        north_m: float,
-        east_m: float,
-        heading_rad: float,
-        vel_north_mps: float,
-        vel_east_mps: float,
-        turn_rate_rad_s: float,
-        samples: int,
-    ) -> LeaderTrack:
-        """The same value as the constructor, built directly (one per leader sample)."""
-        m = _TrackFill()
-        m.t_s = t_s
-        m.north_m = north_m
-        m.east_m = east_m
-        m.heading_rad = heading_rad
-        m.vel_north_mps = vel_north_mps
-        m.vel_east_mps = vel_east_mps
-        m.turn_rate_rad_s = turn_rate_rad_s
-        m.samples = samples
-        m.__class__ = LeaderTrack
-        return m  # type: ignore[return-value]
+    #: LeaderTrack(...) unchecked (trusted_constructor): one per leader sample
+    _trusted: ClassVar[Callable[..., LeaderTrack]]
 
     @property
     def speed_mps(self) -> float:
@@ -88,7 +68,7 @@ class LeaderTrack:
         )
 
 
-_TrackFill = fill_class(LeaderTrack)
+LeaderTrack._trusted = staticmethod(trusted_constructor(LeaderTrack))
 
 
 def track_leader(
