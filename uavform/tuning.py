@@ -49,6 +49,8 @@ from uavform.errors import InvalidValueError
 from uavform.hold import HoldMappingSettings
 from uavform.kinematics import formation_rates
 from uavform.profile import VehicleProfile
+from uavform.state_space_blocks import NO_DELAY_S, Block, assemble, block, delay, lag
+from uavform.tuning_results import Analysis, ChannelMargin, Demands, TuneResult
 from uavform.types import FormationSetpoint, Pose, VehicleLimits, VehicleState
 
 #: the controllers with gains to tune
@@ -56,9 +58,6 @@ TUNABLE = ("C1", "C2", "C3")
 CHANNELS = ("speed", "turn_rate")
 #: the gain grid of the search: K = diag(k1, k2) on a geometric grid over this range
 GAIN_RANGE = (0.2, 4.0)
-#: below this a dead time is none (profiles carry fits like 1e-21 s)
-_NO_DELAY_S = 1e-6
-_PADE_ORDER = 4
 
 
 class InfeasibleGainsError(InvalidValueError):
@@ -117,100 +116,6 @@ class TuneProblem:
     def dead_times_s(self) -> tuple[float, float]:
         """The identified dead times (speed, turn rate)."""
         return self.profile.speed.dead_time_s, self.profile.turn_rate.dead_time_s
-
-
-@dataclass(frozen=True, slots=True)
-class ChannelMargin:
-    """One channel's margins: ``delay_margin_s`` the largest autopilot dead time of this
-    channel at which the loop stays stable (0: unstable without any; inf: no crossover),
-    ``required_s`` what the margin factor asks of it, ``phase_margin_deg`` with the
-    identified dead time (nan: unstable at d = 0), at the crossover ``crossover_rad_s``."""
-
-    channel: str
-    dead_time_s: float
-    required_s: float
-    delay_margin_s: float
-    phase_margin_deg: float
-    crossover_rad_s: float
-
-    @property
-    def ok(self) -> bool:
-        return self.delay_margin_s > 0.0 and self.delay_margin_s >= self.required_s
-
-
-@dataclass(frozen=True, slots=True)
-class Demands:
-    """Peak commands of the linear loop in the leader's turn (either direction) and their
-    limits: ``steady_speed_change_mps`` = ω_j·d_lateral, ``speed_change_mps`` the peak
-    |ΔV_c| with the transient, against ``speed_room_mps`` (the nearer of V_max − V_0 and
-    V_0 − V_min); the peak |ω_c| against ``turn_rate_limit_rad_s``; the peak |V̇_k| demand
-    against ``speed_rate_limit_mps2`` (None: no rate limit identified)."""
-
-    steady_speed_change_mps: float
-    speed_change_mps: float
-    speed_room_mps: float
-    turn_rate_rad_s: float
-    turn_rate_limit_rad_s: float
-    speed_rate_mps2: float
-    speed_rate_limit_mps2: float | None
-
-
-@dataclass(frozen=True, slots=True)
-class Analysis:
-    """The linearised loop of one set of gains: ``stable`` with the identified dead times,
-    the margins per channel (loop at a time), ``dead_time_factor`` the largest factor on
-    both channels' dead times at once the loop tolerates (:func:`dead_time_factor_margin`;
-    kept >= ``margin_factor``), the demands, the design decay rate of the error dynamics
-    (the slowest pole of (4.16) / (4.27) / (4.31) with ideal channels: what "fast" means
-    here) and the equilibrium's offset from the slot (e1, e2) = (m, rad)."""
-
-    controller: str
-    gains: dict[str, float]
-    stable: bool
-    margins: tuple[ChannelMargin, ChannelMargin]
-    dead_time_factor: float
-    margin_factor: float
-    demands: Demands
-    decay_rate_per_s: float
-    equilibrium_error: tuple[float, float]
-
-    def violations(self) -> tuple[str, ...]:
-        """The constraints this analysis breaks, by name (an unstable loop: no demands)."""
-        out = [] if self.stable else ["stable"]
-        out += [f"{m.channel}.delay_margin_s" for m in self.margins if not m.ok]
-        if self.dead_time_factor < self.margin_factor:
-            out.append("dead_time_factor")
-        d = self.demands
-        if not self.stable:
-            return tuple(out)
-        if d.speed_change_mps > d.speed_room_mps:
-            out.append("demands.speed_change_mps")
-        if d.turn_rate_rad_s > d.turn_rate_limit_rad_s:
-            out.append("demands.turn_rate_rad_s")
-        if d.speed_rate_limit_mps2 is not None and d.speed_rate_mps2 > d.speed_rate_limit_mps2:
-            out.append("demands.speed_rate_mps2")
-        return tuple(out)
-
-    @property
-    def feasible(self) -> bool:
-        return not self.violations()
-
-    @property
-    def margin_ratio(self) -> float:
-        """min over channels of delay margin / required (inf where nothing is required)."""
-        return min(
-            (m.delay_margin_s / m.required_s if m.required_s > 0.0 else math.inf)
-            for m in self.margins
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class TuneResult:
-    """The hand gains' analysis, the tuned gains' and how many candidates were evaluated."""
-
-    hand: Analysis
-    tuned: Analysis
-    evaluated: int
 
 
 # ------------------------------------------------------------------------------------------
@@ -275,87 +180,11 @@ def equilibrium(problem: TuneProblem) -> np.ndarray:
     return np.array([z[0], z[1], z[1], vj])
 
 
-@dataclass(frozen=True, slots=True)
-class _Block:
-    a: np.ndarray
-    b: np.ndarray
-    c: np.ndarray
-    d: np.ndarray
-    inputs: tuple[str, ...]
-    outputs: tuple[str, ...]
-
-
-def _block(a: Any, b: Any, c: Any, d: Any, inputs: Sequence[str], outputs: Sequence[str]) -> _Block:
-    ni, no = len(inputs), len(outputs)
-    a = np.atleast_2d(np.asarray(a, float))
-    a = a.reshape(0, 0) if a.size == 0 else a
-    n = a.shape[0]
-    return _Block(
-        a,
-        np.asarray(b, float).reshape(n, ni),
-        np.asarray(c, float).reshape(no, n),
-        np.asarray(d, float).reshape(no, ni),
-        tuple(inputs),
-        tuple(outputs),
-    )
-
-
-def _lag(tau_s: float, gain: float, u: str, y: str) -> _Block:
-    """gain/(τ s + 1) (τ = 0: the gain)."""
-    if tau_s <= 0.0:
-        return _block([], [], [], [gain], [u], [y])
-    return _block([-1 / tau_s], [gain / tau_s], [1.0], [0.0], [u], [y])
-
-
-def _delay(delay_s: float, u: str, y: str) -> _Block:
-    """e^{-ds} as a Padé approximant (the identity below a microsecond)."""
-    if delay_s < _NO_DELAY_S:
-        return _block([], [], [], [1.0], [u], [y])
-    return _block(*_pade(delay_s), [u], [y])
-
-
-@functools.lru_cache(maxsize=64)
-def _pade(delay_s: float) -> tuple[np.ndarray, ...]:
-    sys = control.ss(control.tf(*control.pade(delay_s, _PADE_ORDER)))
-    return sys.A, sys.B, sys.C, sys.D
-
-
-def _assemble(blocks: Sequence[_Block], inputs: Sequence[str], outputs: Sequence[str]) -> Any:
-    """The interconnection of ``blocks`` (each input a named output of another block or one
-    of ``inputs``) as a state-space system from ``inputs`` to ``outputs``."""
-    n = [b.a.shape[0] for b in blocks]
-    nx = sum(n)
-    a = np.zeros((nx, nx))
-    ys = [y for b in blocks for y in b.outputs]
-    us = [u for b in blocks for u in b.inputs]
-    ny, nu = len(ys), len(us)
-    bu, cy, dyu = np.zeros((nx, nu)), np.zeros((ny, nx)), np.zeros((ny, nu))
-    i = j = k = 0
-    for b, nb in zip(blocks, n, strict=True):
-        a[i : i + nb, i : i + nb] = b.a
-        bu[i : i + nb, k : k + len(b.inputs)] = b.b
-        cy[j : j + len(b.outputs), i : i + nb] = b.c
-        dyu[j : j + len(b.outputs), k : k + len(b.inputs)] = b.d
-        i, j, k = i + nb, j + len(b.outputs), k + len(b.inputs)
-    m, e = np.zeros((nu, ny)), np.zeros((nu, len(inputs)))  # u = M y + E w
-    for q, name in enumerate(us):
-        if name in inputs:
-            e[q, list(inputs).index(name)] = 1.0
-        else:
-            m[q, ys.index(name)] = 1.0
-    # y = Cy x + Dyu (M y + E w)  →  y = F (Cy x + Dyu E w)
-    f = np.linalg.inv(np.eye(ny) - dyu @ m)
-    y_x, y_w = f @ cy, f @ dyu @ e
-    u_x, u_w = m @ y_x, m @ y_w + e
-    sel = [ys.index(o) for o in outputs]
-    return control.ss(a + bu @ u_x, bu @ u_w, y_x[sel], y_w[sel])
-
-
 def loop_blocks(
     problem: TuneProblem,
     open_channels: Sequence[str] = (),
     dead_times_s: tuple[float, float] | None = None,
-) -> list[_Block]:
+) -> list[Block]:
     """The blocks of the linearised loop (module docstring); ``open_channels``: their dead
     times left out (each one's input ``Vc``/``wc`` and output ``Vc_d``/``wc_d`` free), the
     others' Padé approximants of ``dead_times_s`` (default the profile's)."""
@@ -363,12 +192,12 @@ def loop_blocks(
     blocks = list(_core_blocks(problem))
     for ch, (u, y) in zip(CHANNELS, (("Vc", "Vc_d"), ("wc", "wc_d")), strict=True):
         if ch not in open_channels:
-            blocks.append(_delay(delays[ch], u, y))
+            blocks.append(delay(delays[ch], u, y))
     return blocks
 
 
 @functools.lru_cache(maxsize=8)
-def _core_blocks(problem: TuneProblem) -> tuple[_Block, ...]:
+def _core_blocks(problem: TuneProblem) -> tuple[Block, ...]:
     """The loop without the autopilot dead times (:func:`loop_blocks`)."""
     ctrl = registry.build(problem.controller, problem.settings)
     x0 = equilibrium(problem)
@@ -393,18 +222,18 @@ def _core_blocks(problem: TuneProblem) -> tuple[_Block, ...]:
     tf_ = max(hold.turn_filter_s, 0.5 * dt)  # the ω̇_d filter (a raw difference: δT/2)
     tw_hat = hold.tau_turn_s
     return (
-        _block(
+        block(
             jk[:, :3], jk[:, 3:], np.eye(3), np.zeros((3, 3)), ["V", "w", "wj"], ["l", "eta", "gam"]
         ),
-        _block([], [], [], jc, ["l", "eta", "gam", "V", "wj", "wjdot"], ["a_cmd", "w_cmd"]),
-        _delay(0.5 * dt, "a_cmd", "a_h"),  # sample and hold
-        _delay(0.5 * dt, "w_cmd", "w_h"),
+        block([], [], [], jc, ["l", "eta", "gam", "V", "wj", "wjdot"], ["a_cmd", "w_cmd"]),
+        delay(0.5 * dt, "a_cmd", "a_h"),  # sample and hold
+        delay(0.5 * dt, "w_cmd", "w_h"),
         # V̇_ref = a + (V − V_ref)/T_b;  V_c = (1 + k_v) V_ref + τ̂_v a − k_v V
-        _block(
+        block(
             [-bleed], [[1.0, bleed]], [1.0 + kv], [[hold.tau_speed_s, -kv]], ["a_h", "V"], ["Vc"]
         ),
         # ω̇_d = s/(T_f s + 1) ω_d;  ω_c = ω_d + τ̂_ω ω̇_d + k_ω (ω_d − ω)
-        _block(
+        block(
             [-1 / tf_],
             [[1 / tf_, 0.0]],
             [-tw_hat / tf_],
@@ -412,22 +241,22 @@ def _core_blocks(problem: TuneProblem) -> tuple[_Block, ...]:
             ["w_h", "w"],
             ["wc"],
         ),
-        _lag(prof.speed.tau_s, prof.speed.gain, "Vc_d", "V"),
-        _lag(prof.turn_rate.tau_s, prof.turn_rate.gain, "wc_d", "w"),
+        lag(prof.speed.tau_s, prof.speed.gain, "Vc_d", "V"),
+        lag(prof.turn_rate.tau_s, prof.turn_rate.gain, "wc_d", "w"),
     )
 
 
 def closed_loop(problem: TuneProblem, outputs: Sequence[str] = ("Vc", "wc", "a_cmd")) -> Any:
     """The linearised closed loop with the identified dead times (Padé), from the leader's
     (ω_j, ω̇_j) to ``outputs``."""
-    return _assemble(loop_blocks(problem), ("wj", "wjdot"), outputs)
+    return assemble(loop_blocks(problem), ("wj", "wjdot"), outputs)
 
 
 def open_loop(problem: TuneProblem, channel: str) -> Any:
     """L(s): the loop seen by ``channel``'s dead time at d = 0 (its output ``Vc_d``/``wc_d``
     in, its input ``Vc``/``wc`` out, negated: the loop closes as 1 + L e^{−ds} = 0)."""
     u, y = {"speed": ("Vc", "Vc_d"), "turn_rate": ("wc", "wc_d")}[channel]
-    g = _assemble(loop_blocks(problem, (channel,)), (y, "wj", "wjdot"), (u,))
+    g = assemble(loop_blocks(problem, (channel,)), (y, "wj", "wjdot"), (u,))
     return -control.ss(g.A, g.B[:, :1], g.C, g.D[:, :1])
 
 
@@ -467,9 +296,9 @@ def dead_time_factor_margin(problem: TuneProblem, upper: float = 8.0) -> float:
 
     def stable(f: float) -> bool:
         blocks = loop_blocks(problem, (), (f * d[0], f * d[1]))
-        return _stable(_assemble(blocks, ("wj", "wjdot"), ("Vc",)))
+        return _stable(assemble(blocks, ("wj", "wjdot"), ("Vc",)))
 
-    if max(d) < _NO_DELAY_S:
+    if max(d) < NO_DELAY_S:
         return math.inf if stable(1.0) else 0.0
     if not stable(0.0):
         return 0.0

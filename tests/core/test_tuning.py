@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from uavform import tuning
+from uavform import state_space_blocks, tuning
 from uavform.controllers import registry
 from uavform.controllers.feedback_linearization import FeedbackLinearizationSettings
 from uavform.controllers.robust import RobustSettings
@@ -70,7 +70,7 @@ def _growth(problem_: tuning.TuneProblem, delays_s: dict[str, float]) -> float:
     """The linear loop with the dead times of ``delays_s`` exact delay lines (not Padé
     approximants, not a frequency response): amplitude at the end over amplitude early."""
     chans = list(delays_s)
-    g = tuning._assemble(
+    g = state_space_blocks.assemble(
         tuning.loop_blocks(problem_, chans),
         (*(_PORTS[c][1] for c in chans), "wj", "wjdot"),
         tuple(_PORTS[c][0] for c in chans),
