@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from uavform.errors import InvalidValueError
-
 from uavform.types import (
     FormationSetpoint,
     all_finite,

@@ -31,9 +31,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
-from uavform.errors import InvalidValueError
-
 from uavform.controllers.base import ExtendedInput, VelocityInput
+from uavform.errors import InvalidValueError
 from uavform.types import (
     HoldCommand,
     Saturation,

@@ -22,10 +22,9 @@ from uavform.controllers._formation import (
     g_solve,
     vk_squared_term,
 )
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
-
-from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.types import FormationSetpoint, Pose, VehicleState, trusted_constructor, wrap_pi
 
 
