@@ -386,3 +386,52 @@ def test_guards_at_zero_range_and_zero_speed(name, where, speed, expected) -> No
     assert math.isfinite(out.output.turn_rate_rad_s)
     assert set(out.events) == expected
     assert Event.NONFINITE_OUTPUT not in out.events
+
+
+# --------------------------------------------------------------------------------------
+# C3's own-heading feedback at its equilibrium (docs/flight.md, "C3 on real ArduPlane")
+
+
+@pytest.mark.parametrize(("k1", "k2"), [(1.5, 1.0), (1.2, 0.6), (0.5, 2.0)])
+@pytest.mark.parametrize("bearing", [5 * math.pi / 4, 1.1 * math.pi, 1.4 * math.pi])
+def test_c3_heading_feedback_gain_at_its_equilibrium(k1, k2, bearing) -> None:
+    """At C3's equilibrium (leader straight, follower parallel at its speed, u_k = 0: the
+    slot offset by the leader terms (4.30) leaves uncancelled), ∂ω_k/∂ψ_k of (4.30) is
+    −2(k1 sin²γ + k2 cos²γ) + (2V/l) cos³γ: the damping −2Kė feeds the follower's own
+    heading back (the q·V_k² term adds the second part).  Checked against a central
+    difference of step() in the follower's heading."""
+    from scipy.optimize import fsolve
+
+    sp = FormationSetpoint(100.0, bearing)
+    ctrl = RobustController(RobustSettings(k1=k1, k2=k2, beta1=4.0, beta2=4.0,
+                                           switching_width=2.5))  # fmt: skip
+    v, psi_j = 20.0, 0.3
+    mem = ctrl.reset()
+    for i in range(6):  # the α-β tracker converges exactly on a constant-velocity leader
+        t = 0.1 * i
+        mem = ctrl.step(
+            t, VehicleState(t, -80.0, -60.0, 100.0, psi_j, v, 0.0),
+            Pose(t, v * t * math.cos(psi_j), v * t * math.sin(psi_j), 100.0, psi_j), sp, mem,
+        ).memory  # fmt: skip
+    lead = Pose(0.5, v * 0.5 * math.cos(psi_j), v * 0.5 * math.sin(psi_j), 100.0, psi_j)
+
+    def u_at(n, e, psi):
+        own = VehicleState(lead.t_s, n, e, 100.0, psi, v, 0.0)
+        return np.array(ctrl.step(lead.t_s, own, lead, sp, mem).output.as_tuple())
+
+    slot = (lead.north_m + 100.0 * math.cos(psi_j + bearing),
+            lead.east_m + 100.0 * math.sin(psi_j + bearing))  # fmt: skip
+    (n_eq, e_eq), _, ok, msg = fsolve(
+        lambda x: u_at(x[0], x[1], psi_j), slot, full_output=True, xtol=1e-13
+    )
+    assert ok == 1, msg
+    assert np.abs(u_at(n_eq, e_eq, psi_j)).max() < 1e-9
+    assert 1e-3 < math.hypot(n_eq - slot[0], e_eq - slot[1]) < 5.0  # C3's offset, bounded
+    h = 1e-5
+    got = (u_at(n_eq, e_eq, psi_j + h)[1] - u_at(n_eq, e_eq, psi_j - h)[1]) / (2 * h)
+    dn, de = lead.north_m - n_eq, lead.east_m - e_eq
+    l = math.hypot(dn, de)
+    gamma = math.atan2(-de, -dn) - psi_j  # γ = ψ_j + η − ψ_k, ψ_k = ψ_j: η
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    expected = -2.0 * (k1 * sg * sg + k2 * cg * cg) + 2.0 * v / l * cg**3
+    assert got == pytest.approx(expected, rel=1e-5, abs=1e-7)
