@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -454,8 +455,12 @@ def test_external_autopilot_interrupted_is_left_in_loiter(tmp_path, external):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 130, err
-    assert any(f"trim {EXT_TRIM_MPS:g} m/s at 150 m" in x and "realtime clock" in x
-               for x in lines), lines  # fmt: skip
+    # the trim is what the vehicle flew when the test began, to 0.1 m/s and 1 m: its GUIDED
+    # loiter's speed, which rounds to 25.0 or 25.1 (four runs: two each; the exact string
+    # "trim 25.1 m/s" failed a clean CI run); not the config's 20 m/s at 900 m
+    trims = [re.search(r"realtime clock.*; trim ([\d.]+) m/s at ([\d.-]+) m;", x) for x in lines]
+    (speed, alt), = [tuple(map(float, m.groups())) for m in trims if m]  # fmt: skip
+    assert abs(speed - EXT_TRIM_MPS) <= 0.5 and abs(alt - 150.0) <= 2.0, (speed, alt)
     assert "wing: left in loiter mode" in err and "interrupted: the " in err
     assert (out / "stopped.txt").read_text() == "interrupted\n"
     with open(out / "steps.csv", encoding="utf-8") as fh:
