@@ -17,6 +17,7 @@ per-call overhead would dominate).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from math import atan, cos, sin
@@ -35,13 +36,31 @@ class Switching(Enum):
     ARCTAN = "arctan"  # arctan(x / width)
     SATURATION = "saturation"  # clip(x / width, -1, 1): a boundary layer of half-width ``width``
 
-    def apply(self, x: float, width: float) -> float:
+    def function(self, width: float) -> Callable[[float], float]:
+        """s(·) of this kind at ``width`` as a one-argument function: what C2 and C3 bind
+        once at construction (a closure call costs a third of ``apply``'s method call,
+        member test and width lookup, on every step; issue 11)."""
         # the members through module names: ``Switching.ARCTAN`` is a slow class lookup
         if self is _ARCTAN:
-            return atan(x / width)
-        if self is _SATURATION:
-            return min(max(x / width, -1.0), 1.0)
-        return (x > 0.0) - (x < 0.0)
+
+            def s(x: float) -> float:
+                return atan(x / width)
+
+        elif self is _SATURATION:
+
+            def s(x: float) -> float:
+                return min(max(x / width, -1.0), 1.0)
+
+        else:
+
+            def s(x: float) -> float:
+                return (x > 0.0) - (x < 0.0)
+
+        return s
+
+    def apply(self, x: float, width: float) -> float:
+        """s(x) at ``width`` (:meth:`function`)."""
+        return self.function(width)(x)
 
 
 _ARCTAN, _SATURATION = Switching.ARCTAN, Switching.SATURATION

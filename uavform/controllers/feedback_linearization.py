@@ -69,21 +69,20 @@ class FeedbackLinearizationController(SettingsController):
         s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)
         w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
         w2 = -setpoint.bearing_accel_rad_s2 + s2 - st.k2 * ed2 - e2
-        return finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2)
+        info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2}
+        return finish(g_solve(l, gam, v, w1, w2), events, info)
 
 
 def finish(
     u: tuple[float, float],
     events: frozenset[Event],
-    e1: float,
-    e2: float,
-    ed1: float,
-    ed2: float,
+    info: dict[str, float],
     memory: object = None,
 ) -> ControllerStep:
-    """Package u_k; a non-finite output (impossible with the guards, kept as a last line of
-    defence) becomes zero and is reported.  Builds the step as ``ControllerStep._trusted``
-    and ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
+    """Package u_k with the step's diagnostics ``info`` (each law builds its dict in one
+    go); a non-finite output (impossible with the guards, kept as a last line of defence)
+    becomes zero and is reported.  Builds the step as ``ControllerStep._trusted`` and
+    ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
     u1, u2 = u
     if not (u1 - u1 == 0.0 and u2 - u2 == 0.0):  # x - x is 0 exactly when x is finite
         u1 = u2 = 0.0
@@ -96,7 +95,7 @@ def finish(
     step.output = out
     step.memory = memory
     step.events = events
-    step.info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2}
+    step.info = info
     step.plan = ()
     step.__class__ = ControllerStep
     return step  # type: ignore[return-value]

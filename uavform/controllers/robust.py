@@ -141,6 +141,11 @@ class RobustController(SettingsController):
     settings_type = RobustSettings
     settings: RobustSettings
 
+    def __init__(self, settings: RobustSettings | None = None) -> None:
+        super().__init__(settings)
+        st = self.settings  # frozen: s(·) of (4.30) bound once
+        self._switch = st.switching.function(st.switching_width)
+
     def step(
         self,
         t_s: float,
@@ -164,22 +169,23 @@ class RobustController(SettingsController):
             own, lead_n, lead_e, lead_psi, setpoint, st.guards, vj, track.turn_rate_rad_s
         )
         q1, q2 = vk_squared_term(l, gam)
-        sw, width = st.switching, st.switching_width
+        k1, k2, sw = st.k1, st.k2, self._switch
         w1 = (
             -setpoint.range_accel_mps2
             + q1 * v * v
-            - 2.0 * st.k1 * ed1
-            - st.k1 * st.k1 * e1
-            - st.beta1 * sw.apply(e1, width)
+            - 2.0 * k1 * ed1
+            - k1 * k1 * e1
+            - st.beta1 * sw(e1)
         )
         w2 = (
             -setpoint.bearing_accel_rad_s2
             + q2 * v * v
-            - 2.0 * st.k2 * ed2
-            - st.k2 * st.k2 * e2
-            - st.beta2 * sw.apply(e2, width)
+            - 2.0 * k2 * ed2
+            - k2 * k2 * e2
+            - st.beta2 * sw(e2)
         )
-        out = finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2, track)
-        out.info["leader_speed_est_mps"] = vj
-        out.info["leader_turn_rate_est_rad_s"] = track.turn_rate_rad_s
-        return out
+        info = {
+            "e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2,
+            "leader_speed_est_mps": vj, "leader_turn_rate_est_rad_s": track.turn_rate_rad_s,
+        }  # fmt: skip
+        return finish(g_solve(l, gam, v, w1, w2), events, info, track)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -47,10 +48,19 @@ class SlidingModeSettings:
                 "switching_gain", 0.0, "> 0 when linear_gain is 0 (φ(r) must not vanish)"
             )
 
+    def phi_function(self) -> Callable[[float], float]:
+        """φ(r) = c·r + a·s(r) as a one-argument function (bound once by the controller)."""
+        c, a = self.linear_gain, self.switching_gain
+        s = self.switching.function(self.switching_width)
+
+        def phi(r: float) -> float:
+            return c * r + a * s(r)
+
+        return phi
+
     def phi(self, r: float) -> float:
-        return self.linear_gain * r + self.switching_gain * self.switching.apply(
-            r, self.switching_width
-        )
+        """φ(r) (:meth:`phi_function`)."""
+        return self.phi_function()(r)
 
 
 class SlidingModeController(SettingsController):
@@ -67,6 +77,10 @@ class SlidingModeController(SettingsController):
 
     settings_type = SlidingModeSettings
     settings: SlidingModeSettings
+
+    def __init__(self, settings: SlidingModeSettings | None = None) -> None:
+        super().__init__(settings)
+        self._phi = self.settings.phi_function()  # the settings are frozen
 
     def step(
         self,
@@ -85,11 +99,10 @@ class SlidingModeController(SettingsController):
         t1, t2 = sliding_terms(
             l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2, ldot, etadot
         )  # fmt: skip
-        r1 = ed1 + st.k1 * e1
-        r2 = ed2 + st.k2 * e2
-        w1 = -setpoint.range_accel_mps2 - t1 - st.k1 * ed1 - st.phi(r1)
-        w2 = -setpoint.bearing_accel_rad_s2 - t2 - st.k2 * ed2 - st.phi(r2)
-        out = finish(g_solve(l, gam, v, w1, w2), events, e1, e2, ed1, ed2)
-        out.info["r1"] = r1
-        out.info["r2"] = r2
-        return out
+        k1, k2, phi = st.k1, st.k2, self._phi
+        r1 = ed1 + k1 * e1
+        r2 = ed2 + k2 * e2
+        w1 = -setpoint.range_accel_mps2 - t1 - k1 * ed1 - phi(r1)
+        w2 = -setpoint.bearing_accel_rad_s2 - t2 - k2 * ed2 - phi(r2)
+        info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2, "r1": r1, "r2": r2}
+        return finish(g_solve(l, gam, v, w1, w2), events, info)
