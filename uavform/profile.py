@@ -32,6 +32,10 @@ as pure data and TOML text (no file I/O, no clock: ``created_utc`` is passed in)
 
 Every value is validated on construction; a bad, unknown or missing key raises
 :class:`~uavform.errors.InvalidValueError` naming the dotted key (``speed.tau_s``).
+
+A ground vehicle (a unicycle) has no ``[altitude]`` table: its profile's ``altitude`` is
+None, and on a rover ``bank_limit_rad`` is the lateral-acceleration limit in the same form
+(|ω| ≤ a_max / V with a_max = g·tan(bank_limit), ArduRover's ``ATC_TURN_MAX_G``).
 """
 
 from __future__ import annotations
@@ -149,6 +153,8 @@ _TABLES: dict[str, type] = {
     "turn_rate": TurnRateModel,
     "altitude": AltitudeModel,
 }
+#: tables a profile may omit: [altitude] (a ground vehicle)
+_OPTIONAL_TABLES = ("altitude",)
 _STRINGS = ("vehicle", "source", "created_utc")
 _SPEEDS = ("trim_speed_mps", "min_speed_mps", "max_speed_mps")
 
@@ -163,7 +169,7 @@ class VehicleProfile:
     created_utc: str
     speed: SpeedModel
     turn_rate: TurnRateModel
-    altitude: AltitudeModel
+    altitude: AltitudeModel | None  # None: a ground vehicle (no altitude channel)
     trim_speed_mps: float | None = None
     min_speed_mps: float | None = None
     max_speed_mps: float | None = None
@@ -181,28 +187,32 @@ class VehicleProfile:
             allowed = 'an ISO 8601 time in UTC, e.g. "2025-06-01T12:00:00Z"'
             raise InvalidValueError("created_utc", self.created_utc, allowed)
         for name, cls in _TABLES.items():
+            if name in _OPTIONAL_TABLES and getattr(self, name) is None:
+                continue
             if not isinstance(getattr(self, name), cls):
                 raise InvalidValueError(name, getattr(self, name), f"a {cls.__name__}")
         require_finite(self)
-        for name in _SPEEDS:
+        for name in _SPEEDS:  # min_speed_mps of a ground vehicle may be 0 or below (reversing)
             v = getattr(self, name)
-            if v is not None and not v > 0.0:
+            if v is not None and not (v > 0.0 or name == "min_speed_mps"):
                 raise InvalidValueError(name, v, "> 0, or omitted (None)")
         lo, hi, trim = self.min_speed_mps, self.max_speed_mps, self.trim_speed_mps
         if lo is not None and hi is not None and not hi > lo:
             raise InvalidValueError("max_speed_mps", hi, f"> min_speed_mps ({lo})")
-        if trim is not None and not (lo or 0.0) <= trim <= (hi or math.inf):
+        if trim is not None and not max(lo or 0.0, 0.0) <= trim <= (hi or math.inf):
             allowed = f"within [min_speed_mps, max_speed_mps] = [{lo}, {hi}]"
             raise InvalidValueError("trim_speed_mps", trim, allowed)
 
     def holding_params(self) -> HoldingParams:
         """The model (4.3) for the simulator and controllers.  HoldingParams has one dead
         time for speed and turn rate: the larger of the two; the speed gain, the rate limits
-        and the altitude dead time have no place in it (see :meth:`vehicle_limits`)."""
+        and the altitude dead time have no place in it (see :meth:`vehicle_limits`); a
+        ground vehicle's altitude constants are HoldingParams' defaults (unused)."""
         s, w, a = self.speed, self.turn_rate, self.altitude
+        alt = {} if a is None else {"tau_alt_a_s": a.tau_a_s, "tau_alt_b_s": a.tau_b_s}
         return HoldingParams(
-            tau_speed_s=s.tau_s, tau_turn_s=w.tau_s, tau_alt_a_s=a.tau_a_s, tau_alt_b_s=a.tau_b_s,
-            dead_time_s=max(s.dead_time_s, w.dead_time_s), turn_rate_gain=w.gain,
+            tau_speed_s=s.tau_s, tau_turn_s=w.tau_s,
+            dead_time_s=max(s.dead_time_s, w.dead_time_s), turn_rate_gain=w.gain, **alt,
         )  # fmt: skip
 
     def max_turn_rate_rad_s(self, speed_mps: float) -> float:
@@ -217,11 +227,12 @@ class VehicleProfile:
         """``base`` (default VehicleLimits()) with the speed range and climb/sink limits of
         the profile where it has them."""
         base = VehicleLimits() if base is None else base
+        a = self.altitude
         known = {
             "min_speed_mps": self.min_speed_mps,
             "max_speed_mps": self.max_speed_mps,
-            "max_climb_rate_mps": self.altitude.max_climb_rate_mps,
-            "max_sink_rate_mps": self.altitude.max_sink_rate_mps,
+            "max_climb_rate_mps": None if a is None else a.max_climb_rate_mps,
+            "max_sink_rate_mps": None if a is None else a.max_sink_rate_mps,
         }
         return dataclasses.replace(base, **{k: v for k, v in known.items() if v is not None})
 
@@ -292,6 +303,9 @@ def from_dict(data: Mapping[str, Any]) -> VehicleProfile:
         kw[key] = data[key]
     for key, cls in _TABLES.items():
         if key not in data:
+            if key in _OPTIONAL_TABLES:
+                kw[key] = None
+                continue
             raise InvalidValueError(key, "missing", f"a table [{key}] (required)")
         kw[key] = _table(key, cls, data[key])
     for key in _SPEEDS:

@@ -43,7 +43,8 @@ class StepPlan:
     turn rate both ways at the trim speed and at a second speed, altitude up and down, each
     held ``hold_s`` (altitude steps also for the climb/sink at the limit), back to trim
     between steps and at the end.  A step uses at most ``margin`` of the distance from trim
-    to a limit (speed range, |turn rate|, ``min_alt_m``)."""
+    to a limit (speed range, |turn rate|, ``min_alt_m``).  ``altitude`` False (a ground
+    vehicle): no altitude steps, and the trim's altitude is not checked."""
 
     trim: HoldCommand
     limits: VehicleLimits
@@ -54,6 +55,7 @@ class StepPlan:
     min_alt_m: float = 20.0
     margin: float = 0.4
     pre_s: float = 2.0
+    altitude: bool = True
     segments: tuple[PlanSegment, ...] = field(init=False, repr=False, default=())
 
     def __post_init__(self) -> None:
@@ -68,7 +70,7 @@ class StepPlan:
             raise InvalidValueError("trim.speed_mps", v0, allowed)
         if self.trim.turn_rate_rad_s != 0.0:
             raise InvalidValueError("trim.turn_rate_rad_s", self.trim.turn_rate_rad_s, "0")
-        if not h0 > self.min_alt_m:
+        if self.altitude and not h0 > self.min_alt_m:
             raise InvalidValueError("trim.alt_m", h0, f"> min_alt_m ({self.min_alt_m})")
         up = min(self.speed_step_mps, m * (lim.max_speed_mps - v0))
         down = min(self.speed_step_mps, m * (v0 - lim.min_speed_mps))
@@ -88,11 +90,14 @@ class StepPlan:
             ((HoldCommand(v1, w, h0), W, f"turn right at {v1:g} m/s"), T),
             ((straight, None, f"straight at {v1:g} m/s"), T),
             ((HoldCommand(v1, -w, h0), W, f"turn left at {v1:g} m/s"), T), (trim, T),
-            ((HoldCommand(v0, 0.0, h0 + climb), A, "climb"), T + climb / t_up),
-            (trim, T + climb / t_down),
-            ((HoldCommand(v0, 0.0, h0 - sink), A, "descend"), T + sink / t_down),
-            (trim, T + sink / t_up),
         ]  # fmt: skip
+        if self.altitude:
+            plan += [
+                ((HoldCommand(v0, 0.0, h0 + climb), A, "climb"), T + climb / t_up),
+                (trim, T + climb / t_down),
+                ((HoldCommand(v0, 0.0, h0 - sink), A, "descend"), T + sink / t_down),
+                (trim, T + sink / t_up),
+            ]
         segs, t = [], 0.0
         for (cmd, channel, label), duration in plan:
             segs.append(PlanSegment(t, cmd, channel, label, duration))

@@ -234,3 +234,29 @@ def test_c3_follows_a_turning_rover_on_real_ardurover_sitl(tmp_path):
     w_after = [float(r["cmd_turn_rate_rad_s"]) for r in after]
     assert sum(x <= 1e-9 or x >= 5.0 - 1e-9 for x in v_after) <= 0.01 * len(after)
     assert sum(abs(x) >= 1.0 - 1e-9 for x in w_after) <= 0.01 * len(after)
+
+
+@pytest.mark.ardupilot
+@pytest.mark.slow
+@pytest.mark.skipif(not HAVE_BUILD, reason=f"{ENV_BIN} / {ENV_DEFAULTS} not set (no build)")
+def test_real_ardurover_sitl_is_identified(tmp_path, capsys):
+    """``uavform identify`` on a real ArduRover SITL (rover.parm): armed and held still in
+    GUIDED, then step-tested about 2.5 m/s (no altitude channel) on the vehicle's clock.
+    Bounds about what it measured (docs/flight.md, "Identifying a rover"): speed τ 0.30 s
+    after 0.58-0.59 s, gain 1.03-1.06 (the ATC_ACCEL_MAX slew and the speed PID's overshoot, fitted
+    first order), turn τ 0.02 s after 0.11 s, gain 0.93-0.96 (the turn-rate PID's P part at once,
+    its I part over ~8 s: the step reaches 0.135 of 0.15 rad/s at once, then creeps)."""
+    out = tmp_path / "id"
+    args = ["identify", str(config.resolve(ROVER_CFG)), "--vehicle", "follower", "--via",
+            "mavlink", "--speedup", "4", "--hold-s", "10", "--out", str(out), "--quiet",
+            "--set", _rover_tables()[1]]  # fmt: skip
+    assert main(args) == 0, capsys.readouterr().err
+    from uavform.profile import from_toml
+
+    p = from_toml((out / "profile.toml").read_text())
+    assert p.source == "ardupilot-sitl:ardurover" and p.altitude is None
+    assert 0.3 <= p.speed.dead_time_s <= 0.9 and 0.5 <= p.speed.tau_s + p.speed.dead_time_s <= 1.3
+    assert p.speed.gain == pytest.approx(1.0, abs=0.1)  # 1.03 (20 s holds), 1.06 (10 s)
+    assert 0.03 <= p.turn_rate.dead_time_s <= 0.3 and p.turn_rate.tau_s <= 0.3
+    assert 0.85 <= p.turn_rate.gain <= 1.05
+    assert p.speed.rms_error_mps < 0.15 and p.turn_rate.rms_error_rad_s < 0.01

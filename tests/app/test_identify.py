@@ -26,7 +26,7 @@ from uavform.autopilot import AutopilotMode
 from uavform.errors import LinkError
 from uavform.identification import GRAVITY_MPS2, Channel
 from uavform.models import HoldingParams
-from uavform.profile import from_toml
+from uavform.profile import from_toml, to_toml
 from uavform.types import HoldCommand, VehicleKind
 
 DT = 0.05
@@ -91,7 +91,8 @@ class BankLimited(Recording):
         self.bank_rad = bank_rad
 
     def send(self, cmd):
-        w_max = GRAVITY_MPS2 * math.tan(self.bank_rad) / self.inner.latest_state().speed_mps
+        v = max(abs(self.inner.latest_state().speed_mps), 1e-3)  # a rover starts at rest
+        w_max = GRAVITY_MPS2 * math.tan(self.bank_rad) / v
         w = max(-w_max, min(w_max, cmd.turn_rate_rad_s))
         self.sent.append(cmd)
         return self.inner.send(HoldCommand(cmd.speed_mps, w, cmd.alt_m))
@@ -168,6 +169,64 @@ def test_bank_limit_from_saturated_turns():
     assert res.profile.max_turn_rate_rad_s(20.0) == pytest.approx(
         GRAVITY_MPS2 * math.tan(math.radians(25.0)) / 20.0, rel=0.01
     )
+
+
+# -- a ground vehicle ------------------------------------------------------------------------
+ROVER = "flight/ardurover_c3_turns"
+ROVER_TRUE = {"tau_speed_s": 0.6, "tau_turn_s": 0.25, "dead_time_s": 0.3, "turn_rate_gain": 0.9}
+ROVER_SETS = [f"vehicles.follower.autopilot.{k}={v}" for k, v in ROVER_TRUE.items()]
+
+
+def test_a_unicycle_is_identified_without_an_altitude_channel():
+    """A rover's first-order model (starting at rest, 0-5 m/s): the test flies about the
+    middle of its forward speed range (2.5 m/s) and recovers τv, τω, the dead time and
+    k_ω as for an aircraft; no altitude steps, records or table; its max-rate turns, their
+    command clipped to a 2 m/s² lateral acceleration (|ω_c| ≤ a/V, the form of a bank limit
+    with tan φ = a/g), give that limit."""
+    sc = config.load(config.resolve(ROVER), ROVER_SETS)
+    spec = sc.vehicle("follower")
+    assert spec.initial.speed_mps == 0.0 and cli_identify.trim_speed_mps(spec) == 2.5
+    a_max = 2.0
+    vehicle = BankLimited(make_vehicle(spec, sc.dt_s, sc.substeps), math.atan(a_max / GRAVITY_MPS2))
+    trim = HoldCommand(2.5, 0.0, 0.0)
+    res = identify_vehicle(
+        vehicle, sc.dt_s, trim, spec.limits, PlanSettings(hold_s=15.0, altitude=False),
+        LockstepIdentifyClock(vehicle), name="follower", source="model:holding",
+        created_utc=STAMP,
+    )  # fmt: skip
+    p = res.profile
+    assert p.altitude is None and res.altitude is None
+    assert {r.channel for r in res.records} == {Channel.SPEED, Channel.TURN_RATE}
+    assert {c.alt_m for c in vehicle.sent} == {0.0} and vehicle.sent[-1] == trim
+    assert p.speed.tau_s == pytest.approx(ROVER_TRUE["tau_speed_s"], rel=0.05)
+    assert p.turn_rate.tau_s == pytest.approx(ROVER_TRUE["tau_turn_s"], rel=0.05)
+    for d in (p.speed.dead_time_s, p.turn_rate.dead_time_s):
+        assert d == pytest.approx(ROVER_TRUE["dead_time_s"], abs=sc.dt_s)
+    assert p.turn_rate.gain == pytest.approx(ROVER_TRUE["turn_rate_gain"], rel=0.02)
+    assert [s.bank_limited for s in res.saturated_turns] == [True, True]
+    # the clip acts on the command, before the gain: the rover turns at most k_ω·a/V
+    a_turn = GRAVITY_MPS2 * math.tan(p.turn_rate.bank_limit_rad)
+    assert a_turn == pytest.approx(ROVER_TRUE["turn_rate_gain"] * a_max, rel=0.01)
+    assert (p.trim_speed_mps, p.min_speed_mps, p.max_speed_mps) == (2.5, 0.0, 5.0)
+    assert from_toml(to_toml(p)) == p and "[altitude]" not in to_toml(p)
+
+
+def test_cli_identifies_a_unicycle(tmp_path, capsys):
+    out = tmp_path / "id"
+    args = ["identify", ROVER, "--vehicle", "follower", "--out", str(out), "--hold-s", "10"]
+    assert main([*args, *(x for s in ROVER_SETS for x in ("--set", s))]) == 0
+    captured = capsys.readouterr()
+    profile = from_toml((out / "profile.toml").read_text())
+    assert profile.altitude is None and profile.trim_speed_mps == 2.5
+    assert profile.turn_rate.gain == pytest.approx(0.9, rel=0.02)
+    assert "altitude   none (a ground vehicle)" in captured.out
+    with open(out / "steps.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["segment"] for r in rows} >= {"speed up", "max turn left at 3.5 m/s"}
+    assert not {"climb", "descend"} & {r["segment"] for r in rows}
+    assert {float(r["cmd_alt_m"]) for r in rows} == {0.0}
+    data = (out / "identify.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
 
 
 # -- stopping: link, mode, Ctrl-C ----------------------------------------------------------
@@ -279,10 +338,17 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys, args, field):
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_cli_refuses_a_unicycle_and_a_directory_of_user_files(tmp_path, capsys):
+def test_cli_refuses_the_wrong_firmware_and_a_directory_of_user_files(tmp_path, capsys):
     out = tmp_path / "id"
-    assert main(["identify", "thesis/ch5_dmpc_chain5", "--vehicle", "2", "--out", str(out)]) == 2
-    assert "--vehicle: got '2'; allowed: a fixed_wing" in capsys.readouterr().err
+    url = "udpin:127.0.0.1:14999"
+    for cfg, vid, firmware, want in (
+        (ROVER, "follower", "arduplane", "ardurover (vehicle follower is unicycle)"),
+        (CH4, "wing", "ardurover", "arduplane (vehicle wing is fixed_wing)"),
+    ):
+        args = ["identify", cfg, "--vehicle", vid, "--mavlink", url, "--firmware", firmware,
+                "--out", str(out)]  # fmt: skip
+        assert main(args) == 2
+        assert f"--firmware: got '{firmware}'; allowed: {want}" in capsys.readouterr().err
     out.mkdir()
     (out / "mine.txt").write_text("keep")
     assert main(["identify", CH4, "--vehicle", "wing", "--out", str(out), "--quiet"]) == 2

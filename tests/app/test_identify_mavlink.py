@@ -282,6 +282,39 @@ def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
     assert p.turn_rate.rms_error_rad_s < 0.01 and p.speed.rms_error_mps < 0.05
 
 
+ROVER_TAU_V, ROVER_TAU_W = 0.6, 0.25
+
+
+@pytest.mark.mavlink
+@pytest.mark.slow
+def test_sitl_rover_is_identified_over_mavlink(tmp_path, capsys):
+    """A ground vehicle over MAVLink: our SITL rover (ArduRover GUIDED emulation, the
+    unicycle with the configured time constants) of the rover acceptance config, held at
+    rest until the test starts, is step-tested about 2.5 m/s (the middle of 0-5 m/s)
+    through the ArduRover adapter: τv, τω within 3 %, no dead time beyond a telemetry
+    period, no altitude channel.  Measured: τv 0.599 s, τω 0.250 s, dead times 0.007 / 0.000
+    s, gains 1.000."""
+    out = tmp_path / "id"
+    sets = [f"vehicles.follower.autopilot.tau_speed_s={ROVER_TAU_V}",
+            f"vehicles.follower.autopilot.tau_turn_s={ROVER_TAU_W}"]  # fmt: skip
+    args = ["identify", "flight/ardurover_c3_turns", "--vehicle", "follower", "--via",
+            "mavlink", "--speedup", "50", "--hold-s", "10", "--out", str(out),
+            *(x for s in sets for x in ("--set", s))]  # fmt: skip
+    assert main(args) == 0, capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert sitl_children(os.getpid()) == []  # the SITL was stopped
+    p = from_toml((out / "profile.toml").read_text())
+    assert p.source == "sitl:holding-realistic" and "stepped clock" in captured.err
+    assert p.altitude is None and "altitude   none" in captured.out
+    assert p.speed.tau_s == pytest.approx(ROVER_TAU_V, rel=0.03)
+    assert p.turn_rate.tau_s == pytest.approx(ROVER_TAU_W, rel=0.03)
+    for d in (p.speed.dead_time_s, p.turn_rate.dead_time_s):
+        assert 0.0 <= d < 0.04
+    assert p.speed.gain == pytest.approx(1.0, abs=0.01)
+    assert p.turn_rate.gain == pytest.approx(1.0, abs=0.01)
+    assert (p.trim_speed_mps, p.min_speed_mps, p.max_speed_mps) == (2.5, 0.0, 5.0)
+
+
 class InterruptAt:
     """The test's clock, Ctrl-C once the vehicle has flown ``t_s`` of the plan."""
 

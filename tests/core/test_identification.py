@@ -358,6 +358,26 @@ def test_step_plan_steps_and_windows():
     assert plan.command_at(steps[0].t_start_s + 1.0) == steps[0].command
 
 
+def test_a_ground_vehicle_plan_has_no_altitude_steps():
+    """altitude=False: the speed and turn steps of the full plan, in the same order, at the
+    trim's altitude (0 on the ground: not checked against min_alt_m), none of altitude."""
+    lim = VehicleLimits(0.0, 5.0, 1.0)
+    trim = HoldCommand(2.5, 0.0, 0.0)
+    plan = StepPlan(trim, lim, hold_s=10.0, altitude=False)
+    full = StepPlan(HoldCommand(2.5, 0.0, 100.0), lim, hold_s=10.0)
+    assert [s.label for s in full.segments[-4:]] == ["climb", "trim", "descend", "trim"]
+    assert [s.label for s in plan.segments] == [s.label for s in full.segments[:-4]]
+    assert {s.command.alt_m for s in plan.segments} == {0.0}
+    assert Channel.ALTITUDE not in {s.channel for s in plan.segments}
+    assert {s.channel for s in plan.segments} == {None, Channel.SPEED, Channel.TURN_RATE}
+    assert plan.segments[-1].command == trim
+    assert plan.duration_s == full.segments[-4].t_start_s == 14 * 10.0  # 14 holds of 10 s
+    steps = [s.command for s in plan.segments if s.channel is not None]
+    assert [c.speed_mps for c in steps[:2]] == [3.5, 1.5]  # 40 % of the room to 5 and to 0
+    assert {abs(c.turn_rate_rad_s) for c in steps[2:]} == {0.15}
+    assert {c.speed_mps for c in steps[2:]} == {2.5, 3.5}
+
+
 @pytest.mark.parametrize(
     ("kw", "field"),
     [

@@ -57,7 +57,7 @@ BAD = {
     "source": 3,
     "created_utc": "2025-06-01T12:00:00",  # no time zone
     "trim_speed_mps": 40.0,  # above max_speed_mps
-    "min_speed_mps": -1.0,
+    "min_speed_mps": math.inf,  # a ground vehicle's may be 0 or below, never infinite
     "max_speed_mps": 10.0,  # below min_speed_mps
     "speed.tau_s": -0.1,
     "speed.dead_time_s": "slow",
@@ -134,7 +134,7 @@ def test_bad_value_names_the_dotted_key(key):
 
 @pytest.mark.parametrize(
     "key",
-    ["vehicle", "source", "created_utc", "speed", "turn_rate", "altitude",
+    ["vehicle", "source", "created_utc", "speed", "turn_rate",
      "speed.tau_s", "speed.dead_time_s", "speed.gain", "speed.rms_error_mps",
      "turn_rate.tau_s", "turn_rate.gain", "turn_rate.rms_error_rad_s",
      "altitude.tau_a_s", "altitude.tau_b_s", "altitude.dead_time_s", "altitude.rms_error_m"],
@@ -259,3 +259,39 @@ def test_direct_construction_is_validated():
     with pytest.raises(InvalidValueError) as err:
         SpeedModel(tau_s=1.0, dead_time_s=0.0, gain=1.0, rate_up_mps2=math.inf, rms_error_mps=0)
     assert err.value.field == "rate_up_mps2"
+
+
+# a ground vehicle (a rover): no altitude channel, a speed range from standstill or reverse
+GROUND = VehicleProfile(
+    "rover",
+    "ardupilot-sitl:ardurover",
+    "2025-06-01T12:00:00Z",
+    SpeedModel(tau_s=0.3, dead_time_s=0.59, gain=1.03, rms_error_mps=0.07),
+    TurnRateModel(tau_s=0.02, dead_time_s=0.11, gain=0.96, rms_error_rad_s=0.004),
+    None,
+    trim_speed_mps=2.5,
+    min_speed_mps=0.0,
+    max_speed_mps=5.0,
+)
+
+
+def test_a_ground_vehicle_profile_has_no_altitude_table():
+    text = to_toml(GROUND)
+    assert "[altitude]" not in text and "min_speed_mps = 0.0" in text
+    assert from_toml(text) == GROUND
+    assert from_dict(set_key(to_dict(FULL), "altitude", KeyError)).altitude is None
+    reversing = from_dict(set_key(to_dict(GROUND), "min_speed_mps", -2.0))
+    assert reversing.min_speed_mps == -2.0
+    # its model: the altitude constants are HoldingParams' own (unused on the ground)
+    hp, default = GROUND.holding_params(), HoldingParams()
+    assert (hp.tau_alt_a_s, hp.tau_alt_b_s) == (default.tau_alt_a_s, default.tau_alt_b_s)
+    assert (hp.tau_speed_s, hp.tau_turn_s, hp.dead_time_s) == (0.3, 0.02, 0.59)
+    base = VehicleLimits(min_speed_mps=1.0, max_speed_mps=9.0, max_climb_rate_mps=2.5)
+    lim = GROUND.vehicle_limits(base)
+    assert (lim.min_speed_mps, lim.max_speed_mps, lim.max_climb_rate_mps) == (0.0, 5.0, 2.5)
+    with pytest.raises(InvalidValueError) as err:  # a trim below standstill
+        from_dict(set_key(to_dict(reversing), "trim_speed_mps", -1.0))
+    assert err.value.field == "trim_speed_mps"
+    with pytest.raises(InvalidValueError) as err:  # a table that is there must be one
+        from_dict(set_key(to_dict(GROUND), "altitude", 3.0))
+    assert err.value.field == "altitude"

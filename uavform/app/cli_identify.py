@@ -1,12 +1,14 @@
 """``uavform identify CONFIG --vehicle ID [--out DIR] [--set KEY=VALUE ...] [--hold-s S]
 [--quiet]``: step-test one vehicle of a scenario in lockstep (the first-order model or a
 JSBSim aircraft), fit its holding-mode model (4.3) and write ``profile.toml``,
-``steps.csv`` and ``identify.png`` (:mod:`uavform.app.identify`).
+``steps.csv`` and ``identify.png`` (:mod:`uavform.app.identify`).  A unicycle (a rover) is
+tested without altitude steps, about its initial speed or, from rest, the middle of its
+forward speed range (:func:`trim_speed_mps`).
 
 Over MAVLink (:mod:`uavform.app.identify_mavlink`): ``--via mavlink [--clock
 stepped|realtime] [--speedup S] [--realistic|--ideal]`` spawns our SITL of the vehicle (as
 ``simulate --via mavlink`` would) and identifies it, on the stepped clock by default;
-``--mavlink URL [--firmware arduplane] [--trim current|initial] [--safe-mode MODE]`` (or
+``--mavlink URL [--firmware arduplane|ardurover] [--trim current|initial] [--safe-mode MODE]`` (or
 the vehicle's ``mavlink`` table) identifies an external autopilot already armed in GUIDED,
 in real time, about its current speed and altitude.  A MAVLink test that stops (link
 lost, GUIDED left, a command rejected: exit 1; Ctrl-C 130, SIGTERM 143) writes the samples
@@ -67,6 +69,18 @@ def _given(args: argparse.Namespace, names: tuple[str, ...]) -> list[str]:
     return [_opt(n, args) for n in names if getattr(args, n, None) is not None]
 
 
+def trim_speed_mps(spec: VehicleSpec) -> float:
+    """The speed the step test flies about: the vehicle's initial speed, or for a ground
+    vehicle that starts at rest (or outside its speed range) the middle of its forward
+    speed range (a rover that steers cannot turn at 0 m/s)."""
+    lim, v = spec.limits, spec.initial.speed_mps
+    if spec.kind is VehicleKind.FIXED_WING or (
+        lim.min_speed_mps < v < lim.max_speed_mps and v != 0.0
+    ):
+        return v
+    return 0.5 * (max(lim.min_speed_mps, 0.0) + lim.max_speed_mps)
+
+
 def _check_plan(
     trim: HoldCommand, spec: VehicleSpec, settings: PlanSettings, names: dict[str, str]
 ) -> IdentifyPlan:
@@ -91,13 +105,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         allowed = "a vehicle of the scenario: " + ", ".join(ids)
         raise InvalidValueError("--vehicle", args.vehicle, allowed)
     spec = scenario.vehicle(args.vehicle)
-    if spec.kind is not VehicleKind.FIXED_WING:
-        raise InvalidValueError(
-            "--vehicle", args.vehicle, "a fixed_wing vehicle (a unicycle has no altitude channel)"
-        )
     at = f"vehicles.{spec.id}.initial"
-    trim = HoldCommand(spec.initial.speed_mps, 0.0, spec.initial.alt_m)
-    settings = PlanSettings(hold_s=hold_s)
+    trim = HoldCommand(trim_speed_mps(spec), 0.0, spec.initial.alt_m)
+    settings = PlanSettings(hold_s=hold_s, altitude=spec.kind is VehicleKind.FIXED_WING)
     config_names = {"trim.speed_mps": f"{at}.speed_mps", "trim.alt_m": f"{at}.alt_m"}
     if via == "mavlink":
         return _identify_mavlink(args, scenario, spec, settings, trim, config_names)
@@ -172,7 +182,8 @@ def _external(args: argparse.Namespace, spec: VehicleSpec) -> MavlinkSpec | None
             except ValueError:
                 raise InvalidValueError("--sysid", args.sysid, "an integer in [1, 255]") from None
         try:
-            external = MavlinkSpec(args.mavlink, args.firmware or "arduplane", sysid)
+            default = "arduplane" if spec.kind is VehicleKind.FIXED_WING else "ardurover"
+            external = MavlinkSpec(args.mavlink, args.firmware or default, sysid)
         except InvalidValueError as e:
             names = {"url": "--mavlink", "firmware": "--firmware", "sysid": "--sysid"}
             raise InvalidValueError(names.get(e.field, "--mavlink"), e.value, e.allowed) from None
@@ -182,12 +193,12 @@ def _external(args: argparse.Namespace, spec: VehicleSpec) -> MavlinkSpec | None
         return None
     for opt in _given(args, _SPAWNED_ONLY):
         raise InvalidValueError(opt, "set", "only for our spawned SITL (not with --mavlink)")
-    if external.firmware != "arduplane":
+    want = "arduplane" if spec.kind is VehicleKind.FIXED_WING else "ardurover"
+    if external.firmware != want:
         where = "--firmware" if args.mavlink is not None else f"vehicles.{spec.id}.mavlink.firmware"
         raise InvalidValueError(
-            where, external.firmware,
-            f"arduplane (vehicle {spec.id} is fixed_wing; a rover has no altitude channel)",
-        )  # fmt: skip
+            where, external.firmware, f"{want} (vehicle {spec.id} is {spec.kind.value})"
+        )
     return external
 
 
@@ -303,7 +314,9 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
         "identify", help="step-test a vehicle, fit its holding-mode model, write its profile"
     )
     i.add_argument("config", help="scenario TOML file or bundled name")
-    i.add_argument("--vehicle", required=True, help="id of the (fixed-wing) vehicle to test")
+    i.add_argument(
+        "--vehicle", required=True, help="id of the vehicle to test (fixed_wing or unicycle)"
+    )
     i.add_argument("--out", help="output directory (default runs/<scenario>-identify-<id>)")
     i.add_argument(
         "--set", action="append", metavar="KEY=VALUE",
@@ -326,7 +339,8 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
         "udpin:0.0.0.0:14550); identified in real time",
     )  # fmt: skip
     m.add_argument("--firmware", default=None, choices=("arduplane", "ardurover"),
-                   help="with --mavlink: its firmware (default arduplane)")  # fmt: skip
+                   help="with --mavlink: its firmware (default: arduplane for a fixed_wing "
+                   "vehicle, ardurover for a unicycle)")  # fmt: skip
     m.add_argument("--sysid", default=None, help="with --mavlink: its system id (default: first)")
     m.add_argument(
         "--clock", default=None, choices=("stepped", "realtime"),

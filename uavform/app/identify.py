@@ -80,6 +80,7 @@ class PlanSettings:
     margin: float = 0.4
     pre_s: float = 2.0
     saturated_turn_s: float = 10.0
+    altitude: bool = True  # False: a ground vehicle, no altitude steps (StepPlan)
 
     def __post_init__(self) -> None:
         s = self.saturated_turn_s
@@ -89,7 +90,7 @@ class PlanSettings:
     def step_plan(self, trim: HoldCommand, limits: VehicleLimits) -> StepPlan:
         return StepPlan(
             trim, limits, self.hold_s, self.speed_step_mps, self.turn_step_rad_s,
-            self.alt_step_m, self.min_alt_m, self.margin, self.pre_s,
+            self.alt_step_m, self.min_alt_m, self.margin, self.pre_s, self.altitude,
         )  # fmt: skip
 
 
@@ -187,7 +188,7 @@ class IdentifyResult:
     profile: VehicleProfile
     speed: FirstOrderFit
     turn_rate: FirstOrderFit
-    altitude: AltitudeFit
+    altitude: AltitudeFit | None  # None: a ground vehicle (no altitude steps)
     bank: BankLimit | None
     saturated_turns: tuple[SaturatedTurn, ...]
     records: tuple[StepRecord, ...]
@@ -267,7 +268,8 @@ def identify_vehicle(
     progress: Callable[[int, PlanSegment], None] | None = None,
     rows: list[tuple[float, ...]] | None = None,
 ) -> IdentifyResult:
-    """Step-test ``vehicle`` about ``trim`` (straight and level) within ``limits``, one
+    """Step-test ``vehicle`` about ``trim`` (straight and level) within ``limits`` (a
+    ground vehicle: ``plan_settings.altitude`` False, no altitude channel), one
     command per control period ``dt_s`` paced by ``clock``; fit (4.3) and the bank limit.
     ``progress(i, segment)`` is called as each plan segment begins.  The vehicle is sent
     ``trim`` at the end and on any exception (KeyboardInterrupt included).  ``rows``: a
@@ -297,7 +299,7 @@ def identify_vehicle(
     by = {c: [r for r in records if r.channel is c] for c in Channel}
     speed = fit_first_order(by[Channel.SPEED], rate_limits=True)
     turn = fit_first_order(by[Channel.TURN_RATE], rate_limits=False)
-    alt = fit_altitude(by[Channel.ALTITUDE])
+    alt = fit_altitude(by[Channel.ALTITUDE]) if plan.steps.altitude else None
     sat = _saturated_turns(plan, samples, turn.gain)
     limited = [s for s in sat if s.bank_limited]
     bank = (
@@ -311,7 +313,7 @@ def identify_vehicle(
         created_utc=created_utc,
         speed=SpeedModel.from_fit(speed),
         turn_rate=TurnRateModel.from_fit(turn, bank),
-        altitude=AltitudeModel.from_fit(alt),
+        altitude=None if alt is None else AltitudeModel.from_fit(alt),
         trim_speed_mps=trim.speed_mps,
         min_speed_mps=limits.min_speed_mps,
         max_speed_mps=limits.max_speed_mps,
@@ -325,6 +327,7 @@ def model_response(profile: VehicleProfile, record: StepRecord) -> np.ndarray:
     inf = math.inf
     if record.channel is Channel.ALTITUDE:
         a = profile.altitude
+        assert a is not None, "an altitude record needs a profile with an altitude channel"
         tau_a, tau_b = max(a.tau_a_s, _TINY_S), max(a.tau_b_s, _TINY_S)
         z = simulate_altitude(
             record.t_s, record.command, a.dead_time_s, tau_a, tau_b,

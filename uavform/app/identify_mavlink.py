@@ -54,7 +54,7 @@ from uavform.app.sitl_process import SitlProcess, free_udp_port, sitl_argv
 from uavform.autopilot import AutopilotMode
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import AirframeModel, MavlinkSpec, VehicleSpec
-from uavform.types import HoldCommand, Saturation, VehicleState
+from uavform.types import HoldCommand, Saturation, VehicleKind, VehicleState
 
 #: the system id of the spawned SITL
 SITL_SYSID = 1
@@ -319,7 +319,7 @@ class MavlinkSession:
         )
         adapter = make_adapter(
             v, f"udpout:127.0.0.1:{port}", SITL_SYSID, GeoPoint(*o.home), o.speedup,
-            o.realistic, "arduplane",
+            o.realistic, "arduplane" if v.kind is VehicleKind.FIXED_WING else "ardurover",
         )  # fmt: skip
         self.lv = lv = LinkedVehicle(v, adapter, proc, SITL_SYSID)
         deadline = time.monotonic() + o.startup_timeout_s

@@ -43,8 +43,10 @@ def write_plot(result: IdentifyResult, path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     rows = [[r for r in result.records if r.channel is c] for c in Channel]
+    if result.profile.altitude is None:  # a ground vehicle: no altitude row
+        rows = rows[:2]
     ncol = max(len(r) for r in rows) + 1
-    fig, axs = plt.subplots(3, ncol, figsize=(3.2 * ncol, 8.5), squeeze=False)
+    fig, axs = plt.subplots(len(rows), ncol, figsize=(3.2 * ncol, 2.9 * len(rows)), squeeze=False)
     profile = result.profile
     for i, recs in enumerate(rows):
         for j in range(ncol):
@@ -83,8 +85,14 @@ def _bank_panel(result: IdentifyResult, ax, profile: VehicleProfile) -> None:
     b = profile.turn_rate.bank_limit_rad
     if b is not None:
         vv = np.linspace(v.min() * 0.9, v.max() * 1.1, 50)
-        ax.plot(vv, GRAVITY_MPS2 * math.tan(b) / vv, "--", label=f"φ_max {math.degrees(b):.1f}°")
-    ax.set_title("bank limit" if b is not None else "bank limit: not reached", fontsize="small")
+        a_max = GRAVITY_MPS2 * math.tan(b)
+        label = f"φ_max {math.degrees(b):.1f}°" if profile.altitude is not None else (
+            f"a_max {a_max:.2f} m/s²"
+        )  # fmt: skip
+        ax.plot(vv, a_max / vv, "--", label=label)
+    name = "bank limit" if profile.altitude is not None else "lateral-acceleration limit"
+    ax.set_title(name if b is not None else f"{name}: not reached", fontsize="small")
+    ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_xlabel("speed [m/s]", fontsize="small")
     ax.set_ylabel("|turn rate| [rad/s]", fontsize="small")
     ax.tick_params(labelsize="small")
@@ -100,7 +108,12 @@ def describe(result: IdentifyResult) -> str:
     """The profile's numbers with the fit RMS, a line per channel."""
     p = result.profile
     s, w, a = p.speed, p.turn_rate, p.altitude
-    bank = "not reached" if w.bank_limit_rad is None else f"{math.degrees(w.bank_limit_rad):.1f}°"
+    b = w.bank_limit_rad
+    bank = (
+        "not reached" if b is None
+        else f"{math.degrees(b):.1f}°" if a is not None
+        else f"{math.degrees(b):.1f}° (lateral accel ≤ {GRAVITY_MPS2 * math.tan(b):.2f} m/s²)"
+    )  # fmt: skip
     return "\n".join((
         f"profile of {p.vehicle} ({p.source}, trim {p.trim_speed_mps:g} m/s)",
         f"  speed      τ {s.tau_s:.3f} s, dead time {s.dead_time_s:.3f} s, gain {s.gain:.3f}, "
@@ -108,6 +121,7 @@ def describe(result: IdentifyResult) -> str:
         f"RMS {s.rms_error_mps:.3g} m/s",
         f"  turn rate  τ {w.tau_s:.3f} s, dead time {w.dead_time_s:.3f} s, gain {w.gain:.3f}, "
         f"bank limit {bank}; RMS {w.rms_error_rad_s:.3g} rad/s",
+        "  altitude   none (a ground vehicle)" if a is None else
         f"  altitude   τa {a.tau_a_s:.3f} s, τb {a.tau_b_s:.3f} s, dead time "
         f"{a.dead_time_s:.3f} s, climb {_limit(a.max_climb_rate_mps, 'm/s')}, sink "
         f"{_limit(a.max_sink_rate_mps, 'm/s')}; RMS {a.rms_error_m:.3g} m",
