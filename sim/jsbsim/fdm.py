@@ -140,23 +140,43 @@ def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
 AUTOPILOT_SYSTEM = Path(__file__).with_name("uavform_autopilot.xml")
 
 
-#: aircraft ("+contacts": with its ground contacts) → this process's private aircraft directory
-_AUGMENTED: dict[str, str] = {}
+#: FCS components of a bundled aircraft's systems whose outputs nothing reads (only FGFCS's
+#: own bookkeeping: the normalised surface positions, the right aileron its aerodynamics
+#: never use), by system file: the private copy drops them (≈ 4 % of an FDM step)
+UNREAD_COMPONENTS: dict[str, dict[str, tuple[str, ...]]] = {
+    "J3Cub": {
+        "Systems/Conventional Controls.xml": (
+            "Elevator Normalization",
+            "Right Aileron Control",
+            "Left Aileron Normalization",
+            "Right Aileron Normalization",
+            "Rudder Normalization",
+        ),
+    },
+}
+
+#: (aircraft, as bundled) → this process's private aircraft directory
+_AUGMENTED: dict[tuple[str, bool], str] = {}
 
 
-def _aircraft_root_with_autopilot(aircraft: str, ground_contacts: bool = False) -> str:
+def _aircraft_root_with_autopilot(aircraft: str, as_bundled: bool = False) -> str:
     """A private aircraft directory (this process's, removed at its exit) holding a copy of
     the bundled model with :data:`AUTOPILOT_SYSTEM` loaded before the model's own systems,
     so that its surface commands reach the model's control laws in the same FDM step.
 
-    The copy has no ground contacts (gear, wing tips): a lockstep aircraft only flies — it
-    starts in the air (≥ 30 m, trimmed airborne) and a crash ends its run the period its
-    height above ground reaches 0 (:class:`~sim.jsbsim.vehicle.JsbsimVehicle`); airborne the
-    contacts add exactly nothing (no compression, no force: the same trajectory to the
-    bit, tests/sim/test_jsbsim.py) but cost ≈ 1.35 µs of each ≈ 10 µs FDM step, for the
-    ground query of every contact point.  (The SITL plant flies the bundled model.)
-    ``ground_contacts``: keep them (the test that they change nothing)."""
-    key = f"{aircraft}+contacts" if ground_contacts else aircraft
+    The copy drops what a lockstep aircraft's flight never reads, each proved to change
+    nothing (the same trajectory to the bit, tests/sim/test_jsbsim.py):
+
+    - the ground contacts (gear, wing tips): a lockstep aircraft only flies — it starts in
+      the air (≥ 30 m, trimmed airborne) and a crash ends its run the period its height
+      above ground reaches 0 (:class:`~sim.jsbsim.vehicle.JsbsimVehicle`); airborne they
+      add no force but cost ≈ 1.35 µs of each ≈ 10 µs FDM step, for the ground query of
+      every contact point;
+    - the FCS components of :data:`UNREAD_COMPONENTS` (outputs only FGFCS stores).
+
+    (The SITL plant flies the bundled model.)  ``as_bundled``: keep both (the test that
+    they change nothing)."""
+    key = (aircraft, as_bundled)
     root = _AUGMENTED.get(key)
     if root is not None and os.path.isfile(os.path.join(root, aircraft, f"{aircraft}.xml")):
         return root
@@ -174,13 +194,29 @@ def _aircraft_root_with_autopilot(aircraft: str, ground_contacts: bool = False) 
         len(top),
     )
     top.insert(first, ET.Element("system", file=AUTOPILOT_SYSTEM.name))
-    if not ground_contacts:
+    if not as_bundled:
         for ground in top.iter("ground_reactions"):
             for contact in ground.findall("contact"):
                 ground.remove(contact)
+        for rel, names in UNREAD_COMPONENTS.get(aircraft, {}).items():
+            _drop_components(dst / rel, names)
     tree.write(dst / f"{aircraft}.xml", encoding="utf-8", xml_declaration=True)
     _AUGMENTED[key] = root
     return root
+
+
+def _drop_components(path: Path, names: tuple[str, ...]) -> None:
+    """Remove the named components from the channels of the system file ``path``."""
+    tree = ET.parse(path)
+    found = set()
+    for channel in tree.getroot().iter("channel"):
+        for component in list(channel):
+            if component.get("name") in names:
+                channel.remove(component)
+                found.add(component.get("name"))
+    if found != set(names):  # a changed bundle: refuse to guess
+        raise InvalidValueError("aircraft system", str(path), f"components {sorted(names)}")
+    tree.write(path, encoding="utf-8", xml_declaration=True)
 
 
 #: the inner-loop gains, as the system's properties

@@ -31,21 +31,29 @@
       <input>uavform/pitch-demand-rad</input>
       <input>-attitude/theta-rad</input>
     </summer>
-    <pure_gain name="uavform/pitch/p-term">
-      <input>uavform/pitch/error-rad</input>
-      <gain>uavform/gain/pitch-p</gain>
-    </pure_gain>
-    <pure_gain name="uavform/pitch/d-term">
-      <input>velocities/q-rad_sec</input>
-      <gain>uavform/gain/pitch-rate-d</gain>
-    </pure_gain>
-    <!-- elevator -1 = nose up: trim - (P e - D q + I) -->
-    <summer name="uavform/pitch/elevator-raw">
-      <input>uavform/elevator-trim-norm</input>
-      <input>-uavform/pitch/p-term</input>
-      <input>uavform/pitch/d-term</input>
-      <input>-uavform/pitch/integrator</input>
-    </summer>
+    <!-- elevator -1 = nose up: trim - (P e - D q + I), the sum of a summer in its order:
+         0 + trim + (-P e) + D q + (-I) + 0 (its bias) -->
+    <fcs_function name="uavform/pitch/elevator-raw">
+      <function>
+        <sum>
+          <property>uavform/elevator-trim-norm</property>
+          <product>
+            <value>-1</value>
+            <property>uavform/gain/pitch-p</property>
+            <property>uavform/pitch/error-rad</property>
+          </product>
+          <product>
+            <property>uavform/gain/pitch-rate-d</property>
+            <property>velocities/q-rad_sec</property>
+          </product>
+          <product>
+            <value>-1</value>
+            <property>uavform/pitch/integrator</property>
+          </product>
+          <value>0</value>
+        </sum>
+      </function>
+    </fcs_function>
     <switch name="uavform/pitch/hold">
       <default value="0"/>
       <test logic="OR" value="1">
@@ -86,19 +94,24 @@
       <input>uavform/roll/bank-cmd-rad</input>
       <input>-attitude/phi-rad</input>
     </summer>
-    <pure_gain name="uavform/roll/p-term">
-      <input>uavform/roll/error-rad</input>
-      <gain>uavform/gain/bank-p</gain>
-    </pure_gain>
-    <pure_gain name="uavform/roll/d-term">
-      <input>velocities/p-rad_sec</input>
-      <gain>uavform/gain/roll-rate-d</gain>
-    </pure_gain>
-    <summer name="uavform/roll/aileron-raw">
-      <input>uavform/roll/p-term</input>
-      <input>uavform/roll/integrator</input>
-      <input>-uavform/roll/d-term</input>
-    </summer>
+    <!-- P e + I - D p, as a summer sums it: 0 + P e + I + (-D p) + 0 -->
+    <fcs_function name="uavform/roll/aileron-raw">
+      <function>
+        <sum>
+          <product>
+            <property>uavform/gain/bank-p</property>
+            <property>uavform/roll/error-rad</property>
+          </product>
+          <property>uavform/roll/integrator</property>
+          <product>
+            <value>-1</value>
+            <property>uavform/gain/roll-rate-d</property>
+            <property>velocities/p-rad_sec</property>
+          </product>
+          <value>0</value>
+        </sum>
+      </function>
+    </fcs_function>
     <!-- the bank integrator trims small errors only (|e| < 0.1 rad) -->
     <switch name="uavform/roll/hold">
       <default value="0"/>
@@ -140,32 +153,35 @@
   </channel>
 
   <channel name="uavform yaw" execute="uavform/engaged">
-    <!-- yaw-rate reference of the coordinated turn: omega_c cos(phi) -->
-    <fcs_function name="uavform/yaw/rate-error-rad_sec">
+    <!-- beta > 0: nose left of the airflow, rudder -: yaw right.  The yaw damper on the
+         error to the coordinated turn's yaw rate omega_c cos(phi), less the sideslip's P and
+         I, as a summer sums them: 0 + K_r (r - omega_c cos phi) + (-K_b beta) + (-I) + 0 -->
+    <fcs_function name="uavform/yaw/rudder-raw">
       <function>
-        <difference>
-          <property>velocities/r-rad_sec</property>
+        <sum>
           <product>
-            <property>uavform/turn-rate-demand-rad_sec</property>
-            <cos><property>attitude/phi-rad</property></cos>
+            <property>uavform/gain/yaw-damper</property>
+            <difference>
+              <property>velocities/r-rad_sec</property>
+              <product>
+                <property>uavform/turn-rate-demand-rad_sec</property>
+                <cos><property>attitude/phi-rad</property></cos>
+              </product>
+            </difference>
           </product>
-        </difference>
+          <product>
+            <value>-1</value>
+            <property>uavform/gain/sideslip-p</property>
+            <property>aero/beta-rad</property>
+          </product>
+          <product>
+            <value>-1</value>
+            <property>uavform/yaw/integrator</property>
+          </product>
+          <value>0</value>
+        </sum>
       </function>
     </fcs_function>
-    <pure_gain name="uavform/yaw/damper">
-      <input>uavform/yaw/rate-error-rad_sec</input>
-      <gain>uavform/gain/yaw-damper</gain>
-    </pure_gain>
-    <pure_gain name="uavform/yaw/p-term">
-      <input>aero/beta-rad</input>
-      <gain>uavform/gain/sideslip-p</gain>
-    </pure_gain>
-    <!-- beta > 0: nose left of the airflow, rudder -: yaw right -->
-    <summer name="uavform/yaw/rudder-raw">
-      <input>uavform/yaw/damper</input>
-      <input>-uavform/yaw/p-term</input>
-      <input>-uavform/yaw/integrator</input>
-    </summer>
     <switch name="uavform/yaw/hold">
       <default value="0"/>
       <test logic="OR" value="1">

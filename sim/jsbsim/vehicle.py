@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 from sim.jsbsim.aircraft import AircraftDefaults, defaults_for
-from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, HoldAutopilotLaw
+from sim.jsbsim.autopilot import AirframeLimits, AutopilotGains, Demands, HoldAutopilotLaw
 from sim.jsbsim.fdm import CALM, FT_M, JsbsimAircraft, Wind
 from sim.vehicle import InitialState
 from uavform.autopilot import AutopilotMode
@@ -139,6 +139,8 @@ class JsbsimVehicle:
         self._prev = (initial.speed_mps, 0.0)  # (V, ω) at the previous control instant
         self._state: VehicleState | None = None
         self._crashed = False
+        self._demands: Demands | None = None
+        self._course0 = 0.0
 
     # -- HoldingAutopilot -----------------------------------------------------------
     @property
@@ -187,35 +189,55 @@ class JsbsimVehicle:
     def advance(self) -> None:
         """Advance one control period: the outer loops once, then ``steps`` FDM steps (the
         inner loops at each, in JSBSim or in Python)."""
+        self.begin_period()
+        self.run_period()
+        self.end_period()
+
+    def begin_period(self) -> None:
+        """:meth:`advance`'s first part: the outer loops, once per control period (ground
+        referenced: on the course rate of the last period, what the vehicle reports); with
+        the inner loops in JSBSim their demands are set for :meth:`run_period`.
+
+        (A fleet of aircraft is advanced by phases — every aircraft's outer loops, then
+        every aircraft's FDM steps, back to back, then every aircraft's new state — the same
+        operations on each aircraft in its order, the aircraft being independent; JSBSim's
+        steps then run without the Python of the periods between them, which evicts
+        JSBSim's code from the caches.)"""
         if self._crashed:
             raise InvalidValueError(
                 "vehicle", self.settings.aircraft, "an aircraft that has not hit the ground"
             )
         st = self.latest_state()
         self._prev = (st.speed_mps, st.turn_rate_rad_s)
-        air, law = self.air, self.law
         raw = self._raw
-        # the outer loops, once per control period (ground referenced: the course rate of
-        # the last period, what the vehicle reports)
         rate = self._reported_rate if self.settings.ground_referenced else None
-        s = air.airframe_sample(raw, self.home.alt_amsl_m, rate)
-        demands = law.outer(self.dt_s, s, self._cmd)
-        course0 = math.atan2(raw[2], raw[1])
+        s = self.air.airframe_sample(raw, self.home.alt_amsl_m, rate)
+        self._demands = demands = self.law.outer(self.dt_s, s, self._cmd)
+        self._course0 = math.atan2(raw[2], raw[1])
+        if self.air.inner_loops:
+            self.air.demand(demands)
+
+    def run_period(self) -> None:
+        """:meth:`advance`'s FDM steps (the inner loops at each: JSBSim's, or in Python)."""
+        air = self.air
         if air.inner_loops:  # the inner loops are JSBSim's: no Python per FDM step
-            air.demand(demands)
             run = air.fdm_run  # JSBSim's own step, no Python frame between
             for _ in range(self.steps):
                 run()
-        else:
-            h, dt = self.home.alt_amsl_m, self.fdm_dt_s
-            for _ in range(self.steps):
-                surf = law.inner(dt, air.airframe_sample(raw, h), demands)
-                air.command(surf)
-                air.run()
-                raw = air.raw()
-        raw = self._raw = air.raw()
-        # reported: the course rate over the control period (GNSS-like)
-        self._reported_rate = wrap_pi(math.atan2(raw[2], raw[1]) - course0) / self.dt_s
+            return
+        law, raw, demands = self.law, self._raw, self._demands
+        h, dt = self.home.alt_amsl_m, self.fdm_dt_s
+        for _ in range(self.steps):
+            surf = law.inner(dt, air.airframe_sample(raw, h), demands)
+            air.command(surf)
+            air.run()
+            raw = air.raw()
+
+    def end_period(self) -> None:
+        """:meth:`advance`'s last part: the new state (reported: the course rate over the
+        control period, GNSS-like)."""
+        raw = self._raw = self.air.raw()
+        self._reported_rate = wrap_pi(math.atan2(raw[2], raw[1]) - self._course0) / self.dt_s
         self._k += 1
         self.t_s = self._t0_s + self._k * self.dt_s
         self._state = None

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import math
 import shutil
+import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 
+import jsbsim
 import numpy as np
 import pymap3d
 import pytest
@@ -150,13 +152,38 @@ def test_private_aircraft_copy_is_made_again_when_gone():
     assert fdm._aircraft_root_with_autopilot("J3Cub") != root
 
 
-def test_ground_contacts_dropped_from_the_private_copy_change_nothing_airborne(monkeypatch):
+def test_what_the_private_copy_drops_changes_nothing_airborne(monkeypatch):
     """The private copy has no ground contacts (they cost ≈ 14 % of an FDM step, and a
-    lockstep aircraft never touches the ground); airborne, a copy that keeps them flies
-    the same trajectory to the bit — a descent to 40 m and a max-rate reversal included."""
+    lockstep aircraft never touches the ground) and none of the FCS components whose
+    outputs nothing reads (≈ 4 %); airborne, a copy that keeps them all flies the same
+    trajectory to the bit — a descent to 40 m and a max-rate reversal included."""
     root = fdm._aircraft_root_with_autopilot("J3Cub")
     xml = (Path(root) / "J3Cub" / "J3Cub.xml").read_text()
     assert "<contact" not in xml and "uavform_autopilot.xml" in xml
+    bundled = Path(jsbsim.get_default_root_dir()) / "aircraft" / "J3Cub"
+    for rel, names in fdm.UNREAD_COMPONENTS["J3Cub"].items():
+        system = (Path(root) / "J3Cub" / rel).read_text()
+        assert not any(f'name="{n}"' in system for n in names)
+        # what they write is read by no other part of the bundled aircraft
+        source = ET.parse(bundled / rel).getroot()
+        written = {
+            o.text.strip()
+            for c in source.iter()
+            if c.get("name") in names
+            for o in c.iter("output")
+        }
+        assert written
+        rest = (bundled / "J3Cub.xml").read_text()
+        rest += "".join(p.read_text() for p in (bundled / "Engines").glob("*.xml"))
+        rest += "".join(
+            (e.text or "")
+            for channel in source.iter("channel")
+            for c in channel
+            if c.get("name") not in names
+            for e in c.iter()
+            if e.tag in ("input", "property")
+        )
+        assert not any(w in rest for w in written)
     plan = [
         (0.0, HoldCommand(25.0, 0.0, 300.0)),
         (3.0, HoldCommand(30.0, 0.5, 40.0)),
@@ -166,12 +193,12 @@ def test_ground_contacts_dropped_from_the_private_copy_change_nothing_airborne(m
     assert without[:, 3].min() < 45.0  # it did fly low
     original = fdm._aircraft_root_with_autopilot
     monkeypatch.setattr(
-        fdm, "_aircraft_root_with_autopilot", lambda a: original(a, ground_contacts=True)
+        fdm, "_aircraft_root_with_autopilot", lambda a: original(a, as_bundled=True)
     )
     kept = fdm._aircraft_root_with_autopilot("J3Cub")
     assert "<contact" in (Path(kept) / "J3Cub" / "J3Cub.xml").read_text()
-    _, with_contacts = _fly(plan, 60.0, alt0=80.0)
-    assert np.array_equal(without, with_contacts)
+    _, as_bundled = _fly(plan, 60.0, alt0=80.0)
+    assert np.array_equal(without, as_bundled)
 
 
 def test_reported_state_is_kinematically_consistent():

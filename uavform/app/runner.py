@@ -98,6 +98,11 @@ class LockstepClock:
         #: JSBSim vehicles log their airframe (attitude, air data, surfaces) every tick
         self._airframes = [(vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_sample")]
         self.airframe = airframe
+        #: vehicles advanced by phases (JSBSim: every aircraft's outer loops, then every
+        #: aircraft's FDM steps back to back, then their states; the same operations on each
+        #: in its order, JsbsimVehicle.begin_period); the others by ``advance``
+        self._phased = [v for v in self._all if hasattr(v, "begin_period")]
+        self._whole = [v for v in self._all if not hasattr(v, "begin_period")]
 
     def begin(self, k: int) -> int:
         return k
@@ -111,8 +116,15 @@ class LockstepClock:
             for vid, veh in self._airframes:
                 self.airframe.append((veh.t_s, vid, *veh.airframe_sample()))
         if not last:
-            for veh in self._all:
+            for veh in self._whole:
                 veh.advance()
+            phased = self._phased
+            for veh in phased:
+                veh.begin_period()
+            for veh in phased:
+                veh.run_period()
+            for veh in phased:
+                veh.end_period()
 
 
 def run(
