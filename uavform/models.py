@@ -202,32 +202,10 @@ class HoldingStep:
         dt = self.dt_s
         nodes = self._nodes
         if len(nodes) == 3:  # one sub-interval (the predictor's): the nodes unrolled
-            (h0, s0, a0, b0), (h1, s1, a_1, b_1), (h2, s2, a2, b2) = nodes
-            fmod, pi, two_pi = math.fmod, math.pi, TWO_PI
-            for cmd in commands:
-                vc, wc = cmd.speed_mps, cmd.turn_rate_rad_s
-                dv = v - vc
-                dw = w - wc
-                vs = h0 * (vc + dv * a0)
-                ps = psi + wc * s0 + dw * b0
-                n += vs * cos(ps)
-                e += vs * sin(ps)
-                vs = h1 * (vc + dv * a_1)
-                ps = psi + wc * s1 + dw * b_1
-                n += vs * cos(ps)
-                e += vs * sin(ps)
-                vs = h2 * (vc + dv * a2)
-                ps = psi + wc * s2 + dw * b2
-                n += vs * cos(ps)
-                e += vs * sin(ps)
-                v = vc + dv * a1
-                w = wc + dw * c1
-                # wrap_pi, inlined (this loop runs d̂/δT times an update)
-                psi = fmod(psi + wc * dt + dw * b1 + pi, two_pi)
-                if psi <= 0.0:
-                    psi += two_pi
-                psi -= pi
-            return n, e, psi, v, w
+            terms = self.planar_terms
+            return self.step_planar_terms(
+                n, e, psi, v, w, [terms(c.speed_mps, c.turn_rate_rad_s) for c in commands]
+            )
         for cmd in commands:
             vc, wc = cmd.speed_mps, cmd.turn_rate_rad_s
             dv = v - vc
@@ -240,4 +218,54 @@ class HoldingStep:
             v = vc + dv * a1
             w = wc + dw * c1
             psi = wrap(psi + wc * dt + dw * b1)
+        return n, e, psi, v, w
+
+    def planar_terms(self, speed_mps: float, turn_rate_rad_s: float) -> tuple[float, ...]:
+        """(V_c, ω_c, ω_c·δT, ω_c·s at each of the 3 nodes): the products of a step of
+        :meth:`step_planar_terms` that depend on its command alone — computed once for a
+        command that is stepped many times (the predictor steps each in-flight command once
+        an update, d̂/δT updates in a row).  One sub-interval (3 nodes) only."""
+        (_, s0, _, _), (_, s1, _, _), (_, s2, _, _) = self._nodes
+        wc = turn_rate_rad_s
+        return speed_mps, wc, wc * self.dt_s, wc * s0, wc * s1, wc * s2
+
+    def step_planar_terms(
+        self,
+        north_m: float,
+        east_m: float,
+        heading_rad: float,
+        speed_mps: float,
+        turn_rate_rad_s: float,
+        terms: Iterable[tuple[float, ...]],
+    ) -> tuple[float, float, float, float, float]:
+        """:meth:`step_planar` (one sub-interval) of commands given as their
+        :meth:`planar_terms`: :meth:`step`'s arithmetic in its order, each product that
+        depends on the command alone taken from its terms (the same product)."""
+        n, e, psi, v, w = north_m, east_m, heading_rad, speed_mps, turn_rate_rad_s
+        cos, sin = math.cos, math.sin
+        a1, b1, c1 = self._end
+        (h0, _, a0, b0), (h1, _, a_1, b_1), (h2, _, a2, b2) = self._nodes
+        fmod, pi, two_pi = math.fmod, math.pi, TWO_PI
+        for vc, wc, w_dt, w_s0, w_s1, w_s2 in terms:
+            dv = v - vc
+            dw = w - wc
+            vs = h0 * (vc + dv * a0)
+            ps = psi + w_s0 + dw * b0
+            n += vs * cos(ps)
+            e += vs * sin(ps)
+            vs = h1 * (vc + dv * a_1)
+            ps = psi + w_s1 + dw * b_1
+            n += vs * cos(ps)
+            e += vs * sin(ps)
+            vs = h2 * (vc + dv * a2)
+            ps = psi + w_s2 + dw * b2
+            n += vs * cos(ps)
+            e += vs * sin(ps)
+            v = vc + dv * a1
+            w = wc + dw * c1
+            # wrap_pi, inlined (this loop runs d̂/δT times an update)
+            psi = fmod(psi + w_dt + dw * b1 + pi, two_pi)
+            if psi <= 0.0:
+                psi += two_pi
+            psi -= pi
         return n, e, psi, v, w

@@ -50,7 +50,16 @@ def predict_own(
     """The own state after the in-flight commands have acted, one per ``dt_s`` in order,
     through the assumed holding model ``model`` (a :class:`HoldingStep` over ``dt_s``;
     altitude not predicted)."""
-    n, e, psi, v, w = model.step_planar(
+    terms = [model.planar_terms(c.speed_mps, c.turn_rate_rad_s) for c in in_flight]
+    return predict_own_terms(state, terms, dt_s, model)
+
+
+def predict_own_terms(
+    state: VehicleState, in_flight: Sequence[tuple[float, ...]], dt_s: float, model: HoldingStep
+) -> VehicleState:
+    """:func:`predict_own` of in-flight commands kept as their ``model.planar_terms`` (the
+    agent's queue: each command's own products computed once, not once an update)."""
+    n, e, psi, v, w = model.step_planar_terms(
         state.north_m,
         state.east_m,
         state.heading_rad,

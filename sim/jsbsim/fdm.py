@@ -413,7 +413,8 @@ class JsbsimAircraft:
 
     def surfaces(self) -> tuple[float, float, float, float]:
         """(aileron, elevator, rudder, throttle) commanded now."""
-        return tuple([g() for g in self._get])  # type: ignore[return-value]
+        aileron, elevator, rudder, throttle = self._get  # (the reads written out: no loop)
+        return aileron(), elevator(), rudder(), throttle()
 
     def command(self, s: Surfaces) -> None:
         a, e, r, t = self._set
@@ -427,8 +428,15 @@ class JsbsimAircraft:
         self._run()
 
     def raw(self) -> tuple[float, ...]:
-        """The sampled properties, in the order of ``_SAMPLE`` (JSBSim units)."""
-        return tuple([r() for r in self._read])
+        """The sampled properties, in the order of ``_SAMPLE`` (JSBSim units).  (The 17
+        reads written out: a comprehension over them costs as much again, every period.)"""
+        vt, vn, ve, vd, lat, lon, alt, agl, phi, theta, psi, p, q, r, psidot, beta, alpha = (
+            self._read
+        )
+        return (
+            vt(), vn(), ve(), vd(), lat(), lon(), alt(), agl(), phi(), theta(), psi(), p(),
+            q(), r(), psidot(), beta(), alpha(),
+        )  # fmt: skip
 
     @staticmethod
     def airframe_sample(

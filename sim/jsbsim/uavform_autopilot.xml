@@ -54,21 +54,17 @@
         </sum>
       </function>
     </fcs_function>
-    <switch name="uavform/pitch/hold">
-      <default value="0"/>
-      <test logic="OR" value="1">
-        uavform/pitch/elevator-raw gt 1
-        uavform/pitch/elevator-raw lt -1
-        <test logic="AND">
-          uavform/pitch/integrator ge 0.5
-          uavform/pitch/error-rad gt 0
-        </test>
-        <test logic="AND">
-          uavform/pitch/integrator le -0.5
-          uavform/pitch/error-rad lt 0
-        </test>
-      </test>
-    </switch>
+    <!-- the integrator held (1) while the elevator saturates or it sits at its bound with the error pushing on -->
+    <fcs_function name="uavform/pitch/hold">
+      <function>
+        <or>
+          <gt><property>uavform/pitch/elevator-raw</property><value>1</value></gt>
+          <lt><property>uavform/pitch/elevator-raw</property><value>-1</value></lt>
+          <and><ge><property>uavform/pitch/integrator</property><value>0.5</value></ge><gt><property>uavform/pitch/error-rad</property><value>0</value></gt></and>
+          <and><le><property>uavform/pitch/integrator</property><value>-0.5</value></le><lt><property>uavform/pitch/error-rad</property><value>0</value></lt></and>
+        </or>
+      </function>
+    </fcs_function>
     <pid name="uavform/pitch/integrator">
       <input>uavform/pitch/error-rad</input>
       <ki type="rect">uavform/gain/pitch-i</ki>
@@ -112,30 +108,19 @@
         </sum>
       </function>
     </fcs_function>
-    <!-- the bank integrator trims small errors only (|e| < 0.1 rad) -->
-    <switch name="uavform/roll/hold">
-      <default value="0"/>
-      <test logic="OR" value="1">
-        uavform/roll/error-rad ge 0.1
-        uavform/roll/error-rad le -0.1
-        <test logic="AND">
-          uavform/roll/aileron-raw gt 1
-          uavform/roll/error-rad gt 0
-        </test>
-        <test logic="AND">
-          uavform/roll/aileron-raw lt -1
-          uavform/roll/error-rad le 0
-        </test>
-        <test logic="AND">
-          uavform/roll/integrator ge 0.3
-          uavform/roll/error-rad gt 0
-        </test>
-        <test logic="AND">
-          uavform/roll/integrator le -0.3
-          uavform/roll/error-rad lt 0
-        </test>
-      </test>
-    </switch>
+    <!-- the bank integrator trims small errors only (|e| < 0.1 rad); held at saturation and at its bound -->
+    <fcs_function name="uavform/roll/hold">
+      <function>
+        <or>
+          <ge><property>uavform/roll/error-rad</property><value>0.1</value></ge>
+          <le><property>uavform/roll/error-rad</property><value>-0.1</value></le>
+          <and><gt><property>uavform/roll/aileron-raw</property><value>1</value></gt><gt><property>uavform/roll/error-rad</property><value>0</value></gt></and>
+          <and><lt><property>uavform/roll/aileron-raw</property><value>-1</value></lt><le><property>uavform/roll/error-rad</property><value>0</value></le></and>
+          <and><ge><property>uavform/roll/integrator</property><value>0.3</value></ge><gt><property>uavform/roll/error-rad</property><value>0</value></gt></and>
+          <and><le><property>uavform/roll/integrator</property><value>-0.3</value></le><lt><property>uavform/roll/error-rad</property><value>0</value></lt></and>
+        </or>
+      </function>
+    </fcs_function>
     <pid name="uavform/roll/integrator">
       <input>uavform/roll/error-rad</input>
       <ki type="rect">uavform/gain/bank-i</ki>
@@ -182,21 +167,17 @@
         </sum>
       </function>
     </fcs_function>
-    <switch name="uavform/yaw/hold">
-      <default value="0"/>
-      <test logic="OR" value="1">
-        uavform/yaw/rudder-raw gt 1
-        uavform/yaw/rudder-raw lt -1
-        <test logic="AND">
-          uavform/yaw/integrator ge 0.5
-          aero/beta-rad gt 0
-        </test>
-        <test logic="AND">
-          uavform/yaw/integrator le -0.5
-          aero/beta-rad lt 0
-        </test>
-      </test>
-    </switch>
+    <!-- held while the rudder saturates or the integrator sits at its bound -->
+    <fcs_function name="uavform/yaw/hold">
+      <function>
+        <or>
+          <gt><property>uavform/yaw/rudder-raw</property><value>1</value></gt>
+          <lt><property>uavform/yaw/rudder-raw</property><value>-1</value></lt>
+          <and><ge><property>uavform/yaw/integrator</property><value>0.5</value></ge><gt><property>aero/beta-rad</property><value>0</value></gt></and>
+          <and><le><property>uavform/yaw/integrator</property><value>-0.5</value></le><lt><property>aero/beta-rad</property><value>0</value></lt></and>
+        </or>
+      </function>
+    </fcs_function>
     <pid name="uavform/yaw/integrator">
       <input>aero/beta-rad</input>
       <ki type="rect">uavform/gain/sideslip-i</ki>

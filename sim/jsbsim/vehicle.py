@@ -247,10 +247,15 @@ class JsbsimVehicle:
     def airframe_sample(self) -> tuple[float, ...]:
         """(alt_m, roll_rad, pitch_rad, airspeed_mps, throttle, aileron, elevator, rudder)
         now: what a flight log of the airframe records."""
+        return self.airframe_row()[2:]
+
+    def airframe_row(self, vid: str = "") -> tuple[float | str, ...]:
+        """(t_s, ``vid``, *:meth:`airframe_sample`): the airframe log's row of now, built
+        in one go (every vehicle, every tick)."""
         r = self._raw
         ail, elev, rud, thr = self.air.surfaces()
         alt = r[6] * FT_M - self.home.alt_amsl_m
-        return (alt, r[8], r[9], r[0] * FT_M, thr, ail, elev, rud)
+        return (self.t_s, vid, alt, r[8], r[9], r[0] * FT_M, thr, ail, elev, rud)
 
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in radians, for plots and telemetry."""

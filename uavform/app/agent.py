@@ -27,7 +27,7 @@ from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
 from uavform.governor import GovernorMemory, govern
 from uavform.hold import HoldMapper
 from uavform.kinematics import relative_polar
-from uavform.prediction import extrapolate, predict_own, predictor_model
+from uavform.prediction import extrapolate, predict_own_terms, predictor_model
 from uavform.scenario import FollowerSpec, ScheduleSegment
 from uavform.supervision import (
     LinkMode,
@@ -148,14 +148,19 @@ class FollowerAgent:
         # dead-time compensation: the commands sent within the assumed dead time
         hold = spec.controller.hold
         n_delay = round(hold.dead_time_s / spec.controller.period_s)
-        # (before the first command, assume the vehicle holds what it is doing)
-        hold_now = HoldCommand(own.speed_mps, own.turn_rate_rad_s, own.alt_m)
-        self.in_flight: deque[HoldCommand] | None = (
-            deque([hold_now] * n_delay, maxlen=n_delay) if n_delay else None
-        )
+        # (before the first command, assume the vehicle holds what it is doing); kept as
+        # the predictor's terms of each command (its own products, computed once)
         self.predictor = (
             predictor_model(hold.tau_speed_s, hold.tau_turn_s, spec.controller.period_s)
             if n_delay
+            else None
+        )
+        self.in_flight: deque[tuple[float, ...]] | None = (
+            deque(
+                [self.predictor.planar_terms(own.speed_mps, own.turn_rate_rad_s)] * n_delay,
+                maxlen=n_delay,
+            )
+            if self.predictor is not None
             else None
         )
         self.gov_memory: GovernorMemory | None = None
@@ -178,10 +183,10 @@ class FollowerAgent:
         the leader link as the follower sees it (None: a perfect link, no supervision)."""
         if link is not None:
             self._supervise(t, link)
-        in_flight = self.in_flight
+        in_flight, pred = self.in_flight, self.predictor
         st_ctrl, t_ctrl = st, t
-        if in_flight is not None:  # evaluate the law where the next command takes effect
-            st_ctrl = predict_own(st, in_flight, self.period_s, self.predictor)
+        if in_flight is not None and pred is not None:  # the law where the command acts
+            st_ctrl = predict_own_terms(st, in_flight, self.period_s, pred)
             t_ctrl = t + (st_ctrl.t_s - st.t_s)
             if self.leader_kind is not Pose:
                 lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)
@@ -296,8 +301,9 @@ class FollowerAgent:
     def _done(
         self, cmd: HoldCommand, res: ControllerStep, saturated: bool
     ) -> tuple[HoldCommand, ControllerStep]:
-        if self.in_flight is not None:
-            self.in_flight.append(cmd)
+        in_flight, pred = self.in_flight, self.predictor
+        if in_flight is not None and pred is not None:  # kept as the predictor's terms
+            in_flight.append(pred.planar_terms(cmd.speed_mps, cmd.turn_rate_rad_s))
         self.last = last = (cmd, res)
         self.stats.update(res.events, saturated)
         return last

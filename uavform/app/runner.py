@@ -96,7 +96,7 @@ class LockstepClock:
         self.vehicles = vehicles
         self._all = list(vehicles.values())
         #: JSBSim vehicles log their airframe (attitude, air data, surfaces) every tick
-        self._airframes = [(vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_sample")]
+        self._airframes = [(vid, v) for vid, v in vehicles.items() if hasattr(v, "airframe_row")]
         self.airframe = airframe
         #: vehicles advanced by phases (JSBSim: every aircraft's outer loops, then every
         #: aircraft's FDM steps back to back, then their states; the same operations on each
@@ -113,8 +113,9 @@ class LockstepClock:
 
     def end(self, k: int, last: bool) -> None:
         if self.airframe is not None:
+            append = self.airframe.append
             for vid, veh in self._airframes:
-                self.airframe.append((veh.t_s, vid, *veh.airframe_sample()))
+                append(veh.airframe_row(vid))
         if not last:
             for veh in self._whole:
                 veh.advance()
