@@ -15,6 +15,7 @@ from uavform.app import cli_identify, config
 from uavform.app.cli import main
 from uavform.app.identify import (
     SAMPLE_COLUMNS,
+    IdentifyError,
     LockstepIdentifyClock,
     PlanSettings,
     identify_vehicle,
@@ -23,7 +24,7 @@ from uavform.app.identify import (
 from uavform.app.outputs import RUN_MARKER
 from uavform.app.runner import make_vehicle
 from uavform.autopilot import AutopilotMode
-from uavform.errors import LinkError
+from uavform.errors import InvalidValueError, LinkError
 from uavform.identification import GRAVITY_MPS2, Channel
 from uavform.models import HoldingParams
 from uavform.profile import from_toml, to_toml
@@ -169,6 +170,36 @@ def test_bank_limit_from_saturated_turns():
     assert res.profile.max_turn_rate_rad_s(20.0) == pytest.approx(
         GRAVITY_MPS2 * math.tan(math.radians(25.0)) / 20.0, rel=0.01
     )
+
+
+# -- settling on trim first ------------------------------------------------------------------
+def test_the_plan_starts_once_the_vehicle_has_settled_on_trim():
+    """Handed over 30 m below its trim altitude (a real ArduPlane in GUIDED before its
+    climb-out ends): trim is flown until the vehicle is within 2 m / 1 m/s / 0.05 rad/s of
+    it, and the plan's t = 0 and first sample are there; never settling within the timeout
+    is an IdentifyError, the trim command sent again."""
+    _, spec = wing()
+    low = SimVehicle(
+        VehicleKind.FIXED_WING, InitialState(0.0, 0.0, 870.0, 0.0, 20.0), spec.limits,
+        spec.autopilot, DT,
+    )  # fmt: skip
+    vehicle = Recording(low)
+    trim, res = run(vehicle, spec, PlanSettings(hold_s=10.0, saturated_turn_s=0.0))
+    assert abs(res.samples.alt_m[0] - trim.alt_m) <= 2.0 and res.samples.t_s[0] == 0.0
+    settle_s = vehicle.t_s - (res.samples.t_s[-1] + DT)  # flown before t = 0
+    assert 5.0 < settle_s < 60.0  # a 30 m climb at ≤ 2 m/s, then into the 2 m band
+    assert all(c == trim for c in vehicle.sent[: round(settle_s / DT)])
+    assert res.profile.altitude.max_climb_rate_mps == pytest.approx(CLIMB, rel=0.05)
+    far = Recording(SimVehicle(
+        VehicleKind.FIXED_WING, InitialState(0.0, 0.0, 600.0, 0.0, 20.0), spec.limits,
+        spec.autopilot, DT,
+    ))  # fmt: skip
+    with pytest.raises(IdentifyError, match=r"did not settle .* within 20 s: 20.0 m/s, 6"):
+        run(far, spec, PlanSettings(hold_s=10.0, settle_timeout_s=20.0))
+    assert far.sent[-1] == trim and far.t_s == pytest.approx(20.0 + DT)
+    with pytest.raises(InvalidValueError) as err:
+        PlanSettings(settle_alt_m=0.0)
+    assert err.value.field == "settle_alt_m"
 
 
 # -- a ground vehicle ------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 
 from uavform.autopilot import AutopilotMode, HoldingAutopilot
-from uavform.errors import InvalidValueError, LinkError
+from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.identification import (
     AltitudeFit,
     BankLimit,
@@ -36,7 +36,7 @@ from uavform.identification import (
 from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
 from uavform.step_plan import PlanSegment, StepPlan
 from uavform.step_response import simulate_altitude, simulate_first_order
-from uavform.types import HoldCommand, VehicleLimits
+from uavform.types import HoldCommand, VehicleLimits, VehicleState
 
 #: a max-rate turn is bank limited when its steady |ω| is below this fraction of k_ω·|ω_c|
 BANK_LIMITED_BELOW = 0.9
@@ -48,6 +48,10 @@ SAMPLE_COLUMNS = (
     "t_s", "speed_mps", "turn_rate_rad_s", "alt_m",
     "cmd_speed_mps", "cmd_turn_rate_rad_s", "cmd_alt_m", "segment",
 )  # fmt: skip
+
+
+class IdentifyError(UavformError, RuntimeError):
+    """The step test could not be flown as planned (the vehicle never settled on trim)."""
 
 
 class IdentifyClock(Protocol):
@@ -81,11 +85,32 @@ class PlanSettings:
     pre_s: float = 2.0
     saturated_turn_s: float = 10.0
     altitude: bool = True  # False: a ground vehicle, no altitude steps (StepPlan)
+    #: the plan starts (t = 0) at the first sample within these of the trim command (a
+    #: real aircraft handed over mid-climb, a rover at rest), flying trim until then, for
+    #: at most ``settle_timeout_s`` of vehicle time
+    settle_alt_m: float = 2.0
+    settle_speed_mps: float = 1.0
+    settle_turn_rate_rad_s: float = 0.05
+    settle_timeout_s: float = 180.0
 
     def __post_init__(self) -> None:
         s = self.saturated_turn_s
         if not (math.isfinite(s) and s >= 0.0):
             raise InvalidValueError("saturated_turn_s", s, ">= 0 (0: no max-rate turns)")
+        for name in ("settle_alt_m", "settle_speed_mps", "settle_turn_rate_rad_s",
+                     "settle_timeout_s"):  # fmt: skip
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise InvalidValueError(name, v, "a finite number > 0")
+
+    def settled(self, state: VehicleState, trim: HoldCommand) -> bool:
+        """Whether ``state`` is within the settle tolerances of ``trim`` (the altitude only
+        where the plan has altitude steps)."""
+        return (
+            abs(state.speed_mps - trim.speed_mps) <= self.settle_speed_mps
+            and abs(state.turn_rate_rad_s - trim.turn_rate_rad_s) <= self.settle_turn_rate_rad_s
+            and (not self.altitude or abs(state.alt_m - trim.alt_m) <= self.settle_alt_m)
+        )
 
     def step_plan(self, trim: HoldCommand, limits: VehicleLimits) -> StepPlan:
         return StepPlan(
@@ -208,14 +233,18 @@ def _restore(vehicle: HoldingAutopilot, trim: HoldCommand) -> str | None:
 def _fly(
     vehicle: HoldingAutopilot,
     plan: IdentifyPlan,
+    settings: PlanSettings,
     clock: IdentifyClock,
     progress: Callable[[int, PlanSegment], None] | None,
     rows: list[tuple[float, ...]] | None = None,
 ) -> list[tuple[float, ...]]:
-    """Fly ``plan`` on ``vehicle``; one row per period (SAMPLE_COLUMNS, segment index),
-    appended to ``rows`` as they are recorded (a new list if None)."""
+    """Fly trim until the vehicle has settled on it (:meth:`PlanSettings.settled`: t = 0),
+    then ``plan``; one row per period from t = 0 (SAMPLE_COLUMNS, segment index), appended
+    to ``rows`` as they are recorded (a new list if None)."""
     rows = [] if rows is None else rows
+    trim = plan.steps.trim
     t0: float | None = None
+    first: float | None = None
     seg = -1
     while True:
         if not vehicle.link_alive:
@@ -225,7 +254,20 @@ def _fly(
         st = vehicle.latest_state()
         if st is None:
             raise LinkError("the vehicle reports no state")
-        t0 = st.t_s if t0 is None else t0
+        if t0 is None:
+            first = st.t_s if first is None else first
+            if not settings.settled(st, trim):
+                if st.t_s - first > settings.settle_timeout_s:
+                    raise IdentifyError(
+                        f"the vehicle did not settle on its trim command ({trim.speed_mps:g} "
+                        f"m/s, {trim.alt_m:g} m) within {settings.settle_timeout_s:g} s: "
+                        f"{st.speed_mps:.1f} m/s, {st.alt_m:.1f} m, {st.turn_rate_rad_s:.3f} "
+                        "rad/s"
+                    )
+                vehicle.send(trim)
+                clock.tick()
+                continue
+            t0 = st.t_s
         t = st.t_s - t0
         if t >= plan.duration_s:
             return rows
@@ -281,7 +323,7 @@ def identify_vehicle(
     if plan.steps.pre_s < 3 * dt_s:
         raise InvalidValueError("pre_s", plan.steps.pre_s, f">= 3 control periods ({3 * dt_s} s)")
     try:
-        rows = _fly(vehicle, plan, clock, progress, rows)
+        rows = _fly(vehicle, plan, plan_settings, clock, progress, rows)
     except LinkError as e:
         why = _restore(vehicle, trim)
         done = "the trim command was sent again" if why is None else f"trim not restored: {why}"
@@ -353,6 +395,7 @@ def rms_error(profile: VehicleProfile, records: list[StepRecord] | tuple[StepRec
 __all__ = [
     "SAMPLE_COLUMNS",
     "IdentifyClock",
+    "IdentifyError",
     "IdentifyPlan",
     "IdentifyResult",
     "LockstepIdentifyClock",
