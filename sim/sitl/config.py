@@ -53,9 +53,20 @@ class PlantParams:
     yaw_freq_hz: float = 1.1
     yaw_damping: float = 0.4
     side_force_per_s: float = 1.6
-    speed_rate_up_mps2: float = 1.2
-    speed_rate_down_mps2: float = 0.8
-    speed_lag_s: float = 0.5
+    #: Airspeed (TECS): the demand slews at these rates (on EAS), then passes TECS's
+    #: energy exchange, fitted to real ArduPlane SITL's speed steps (plane.parm, 17-23 m/s,
+    #: 11 steps of 2 identification runs; docs/flight.md "The emulated speed channel"):
+    #: EAS = (k s²/ω² + 1) / ((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) · demand, τ =
+    #: ``speed_lag_s``, ω = ``speed_mode_freq_rad_s``, ζ = ``speed_mode_damping``, k =
+    #: ``speed_mode_zero_gain`` — a fast rise past most of the step, a dip as the pitch
+    #: loop trades the energy back, a slow tail (RMS 0.25 m/s to the real traces; the rate
+    #: limit and lag alone: 0.64-0.72).  ``speed_mode_freq_rad_s`` 0: no mode (the lag only).
+    speed_rate_up_mps2: float = 1.3
+    speed_rate_down_mps2: float = 0.76
+    speed_lag_s: float = 0.3
+    speed_mode_freq_rad_s: float = 0.76
+    speed_mode_damping: float = 0.51
+    speed_mode_zero_gain: float = 2.25
     eas2tas: float = 1.07
     roll_limit_rad: float = math.radians(45.0)  # LIM_ROLL_CD 4500
     heading_p: float = math.radians(50.0)  # GUIDED_P 5000 cd of bank per rad of error
@@ -92,11 +103,15 @@ class PlantParams:
             "skid_per_turn_rate_s",
             "adverse_yaw_s",
             "side_force_per_s",
+            "speed_mode_freq_rad_s",
+            "speed_mode_zero_gain",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
         if not 0.0 < self.roll_damping < 1.0:
             raise InvalidValueError("roll_damping", self.roll_damping, "within (0, 1)")
+        if not 0.0 < self.speed_mode_damping < 1.0:
+            raise InvalidValueError("speed_mode_damping", self.speed_mode_damping, "within (0, 1)")
         if not 0.0 < self.yaw_damping < 1.0:
             raise InvalidValueError("yaw_damping", self.yaw_damping, "within (0, 1)")
         if not self.roll_limit_rad < math.radians(80.0):
@@ -111,6 +126,7 @@ class PlantParams:
             speed_rate_up_mps2=1e6,
             speed_rate_down_mps2=1e6,
             speed_lag_s=0.0,
+            speed_mode_freq_rad_s=0.0,
             eas2tas=1.0,
             skid_per_turn_rate_s=0.0,
             adverse_yaw_s=0.0,
@@ -305,5 +321,6 @@ def _idealise(p: PlantParams) -> PlantParams:
         speed_rate_up_mps2=ideal.speed_rate_up_mps2,
         speed_rate_down_mps2=ideal.speed_rate_down_mps2,
         speed_lag_s=ideal.speed_lag_s,
+        speed_mode_freq_rad_s=ideal.speed_mode_freq_rad_s,
         eas2tas=ideal.eas2tas,
     )

@@ -5,15 +5,17 @@ demand φ_d, an equivalent-airspeed demand and an altitude demand, exactly where
 forms ``nav_roll_cd``, the TECS airspeed demand and the target altitude.  This module is
 what happens after that, in two flavours:
 
-* **realistic** (ArduPlane-like, :class:`~sim.sitl.config.PlantParams` defaults measured on
-  ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode
-  φ̈ = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
-  demand is rate-limited (+1.2 / −0.8 m/s², TECS), then followed with a short lag, and
-  V_tas = EAS2TAS · EAS.  As on ArduPlane SITL the roll rate is capped
-  (``roll_rate_max_rad_s``) and the airframe does not turn coordinated: the nose skids off
-  the course by β (steady ∝ ω; a ~1 Hz yaw mode the roll rate excites), and β's transient
-  turns the path too — ``heading_rad`` is the course, the nose ψ = heading − β is what
-  ATTITUDE reports (sim/sitl/config.py PlantParams).
+* **realistic** (ArduPlane-like, :class:`~sim.sitl.config.PlantParams` defaults measured
+  on ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode φ̈
+  = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
+  demand is rate-limited (+1.3 / −0.76 m/s², TECS), then followed through TECS's energy
+  exchange (a short lag and a lightly damped ~0.12 Hz mode with a pair of zeros: a fast
+  rise, a dip, a slow tail; fitted to real ArduPlane SITL), and V_tas = EAS2TAS · EAS. As
+  on ArduPlane SITL the roll rate is capped (``roll_rate_max_rad_s``) and the airframe
+  does not turn coordinated: the nose skids off the course by β (steady ∝ ω; a ~1 Hz yaw
+  mode the roll rate excites), and β's transient turns the path too — ``heading_rad`` is
+  the course, the nose ψ = heading − β is what ATTITUDE reports (sim/sitl/config.py
+  PlantParams).
 * **ideal** (``realistic=False``): the holding-mode model (4.3): ω̇ = (g·tan φ_d / V − ω)/τ_ω,
   V̇ = (V_c − V)/τ_v, with the bank angle reported as atan(V·ω/g).
 
@@ -60,6 +62,8 @@ class PlaneState:
     turn_accel_rad_s2: float = 0.0
     skid_rad: float = 0.0  # β = χ − ψ: the nose (ATTITUDE's yaw) is heading_rad − β
     skid_rate_rad_s: float = 0.0
+    #: the state of TECS's energy mode, driven by the demand's rate (0, 0 in trim)
+    speed_mode: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -87,6 +91,27 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     return e[:n, :n], e[:n, n]
 
 
+def speed_mode_transition(
+    plant: PlantParams, dt_s: float
+) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float]] | None:
+    """TECS's energy mode over one step (None: none).  The airspeed follows the
+    rate-limited demand d through (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)): the lag
+    1/(τ s + 1) of d + h, where h = H(s)·d, H = ((k − 1) s² − 2ζω s)/(s² + 2ζω s + ω²)
+    vanishes in trim.  H(s)/s driven by ḋ (constant over a step: d is linear in between),
+    ẋ = [[0, 1], [−ω², −2ζω]] x + [0, 1] ḋ, h = −2ζω x₀ + (k − 1) x₁, exact over the step
+    (zero-order hold on ḋ).  Returns (row 0 and row 1 of [Φ | Γ], the output row)."""
+    w, z, k = plant.speed_mode_freq_rad_s, plant.speed_mode_damping, plant.speed_mode_zero_gain
+    if w == 0.0:
+        return None
+    a = np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+    phi, gam = _zoh(a, np.array([0.0, 1.0]), dt_s)
+    return (
+        (float(phi[0, 0]), float(phi[0, 1]), float(gam[0])),
+        (float(phi[1, 0]), float(phi[1, 1]), float(gam[1])),
+        (-2.0 * z * w, k - 1.0),
+    )
+
+
 class PlaneAirframe:
     """Pure step of the plane's response; holds only settings (see module doc)."""
 
@@ -96,6 +121,7 @@ class PlaneAirframe:
         "_eas2tas",
         "_roll_g",
         "_roll_phi",
+        "_speed_mode",
         "_speed_q",
         "_turn_q",
         "_yaw_g",
@@ -138,6 +164,7 @@ class PlaneAirframe:
         self._yaw_g = tuple(gam_y.tolist())
         lag = plant.speed_lag_s if realistic else params.tau_speed_s
         self._speed_q = math.exp(-dt_s / lag) if lag > 0.0 else 0.0
+        self._speed_mode = speed_mode_transition(plant, dt_s) if realistic else None
         self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
         self._alt = altitude_transition(params, dt_s)  # (4.3), the one implementation
 
@@ -181,8 +208,15 @@ class PlaneAirframe:
             dem += min(max(target - dem, -p.speed_rate_down_mps2 * dt), p.speed_rate_up_mps2 * dt)
         else:
             dem = target
+        mode, dem_mode = s.speed_mode, dem
+        if self._speed_mode is not None:  # TECS's energy exchange on the demand's rate
+            (m00, m01, m02), (m10, m11, m12), (c0, c1) = self._speed_mode
+            r = (dem - s.eas_demand_mps) / dt
+            x0, x1 = mode
+            mode = (m00 * x0 + m01 * x1 + m02 * r, m10 * x0 + m11 * x1 + m12 * r)
+            dem_mode = dem + c0 * mode[0] + c1 * mode[1]
         q = self._speed_q
-        eas = dem + (s.eas_mps - dem) * q
+        eas = dem_mode + (s.eas_mps - dem_mode) * q
         v_tas = max(self._eas2tas * eas, 1.0)
         # roll / turn
         if self.realistic:
@@ -249,6 +283,7 @@ class PlaneAirframe:
             (w - s.turn_rate_rad_s) / dt,
             skid,
             skid_rate,
+            mode,
         )
 
     def ground_speed_mps(self, s: PlaneState) -> float:

@@ -260,26 +260,41 @@ def test_ideal_sitl_plane_is_identified_as_configured(tmp_path, capsys):
 @pytest.mark.slow
 def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
     """The ArduPlane-like SITL (sim/sitl/config.py PlantParams: roll dead time 0.23 s and a
-    0.8 Hz, ζ 0.48 roll mode, airframe turn gain 0.75, TECS ±1.2/0.8 m/s² on EAS, speed lag
-    0.5 s, EAS2TAS 1.07, LIM_ROLL 45°) through the adapters of ``simulate --via mavlink``
-    (turn hold for k = 0.75, ground-speed commands turned into airspeed).  Measured: speed
-    τ 0.46 s, dead time 0.36 s (the lag ahead of the ramp), gain 1.00, accel 1.18, decel
-    0.81 m/s² (ground speed; the plant's 1.2/0.8 m/s² of EAS are 1.28/0.86 of ground speed,
-    reached only at the end of a 3 m/s ramp through the 0.5 s lag); turn τ 0.10 s, dead time
-    0.37 s, gain 1.01 (the airframe's 0.75 × 1.01 = 0.76 once the adapter's compensation is
-    taken out), bank limit 36.9° = atan(0.75·tan 45°); altitude as the ideal plane's."""
+    0.8 Hz, ζ 0.48 roll mode, airframe turn gain 0.75, TECS +1.3/−0.76 m/s² on EAS and its
+    energy mode, EAS2TAS 1.07, LIM_ROLL 45°) through the adapters of ``simulate --via
+    mavlink`` (turn hold for k = 0.75, ground-speed commands turned into airspeed).
+    Measured: speed τ 3.72 s, no dead time, gain 0.98, no rate limit, RMS 0.54 m/s — the
+    first-order fit of TECS's fast rise, dip and slow tail, as poor as on the real firmware
+    (:func:`assert_first_order_fit_of_tecs`); turn τ 0.11 s, dead time 0.37 s, gain 1.01
+    (the airframe's 0.75 × 1.01 = 0.76 once the adapter's compensation is taken out), bank
+    limit 36.7° = atan(0.75·tan 45°); altitude as the ideal plane's."""
     p, _, _ = identify_sitl(tmp_path, capsys)
     assert p.source == "sitl:holding-realistic"
-    assert p.speed.gain == pytest.approx(1.0, abs=0.01)
-    assert 1.1 < p.speed.rate_up_mps2 < 1.3 and 0.75 < p.speed.rate_down_mps2 < 0.9
-    assert p.speed.tau_s + p.speed.dead_time_s == pytest.approx(0.82, abs=0.15)
+    assert_first_order_fit_of_tecs(p)
     assert p.turn_rate.gain * 0.75 == pytest.approx(0.75, abs=0.02)
     assert 0.23 < p.turn_rate.dead_time_s < 0.5 and p.turn_rate.tau_s < 0.3
     bank = math.degrees(math.atan(0.75 * math.tan(math.radians(45.0))))
     assert math.degrees(p.turn_rate.bank_limit_rad) == pytest.approx(bank, abs=1.0)
     assert p.altitude.tau_a_s == pytest.approx(TAU_HA, rel=0.05)
     assert p.altitude.max_climb_rate_mps == pytest.approx(CLIMB, rel=0.03)
-    assert p.turn_rate.rms_error_rad_s < 0.01 and p.speed.rms_error_mps < 0.05
+    assert p.turn_rate.rms_error_rad_s < 0.01
+
+
+#: the real firmware's profile (ArduPlane SITL, plane.parm; configs/profiles)
+REAL_PROFILE = REPO / "configs" / "profiles" / "arduplane_real_sitl.toml"
+
+
+def assert_first_order_fit_of_tecs(p) -> None:
+    """The speed channel identifies as real ArduPlane's does (τ 3.44 s, gain 1.02, RMS
+    0.48 m/s; 3.51 s, 1.07, 0.45 in a second run): a slow first-order fit, no rate limit
+    found, a fit RMS of a few tenths of a m/s.  The emulation's previous TECS, a rate
+    limit and a 0.5 s lag, identified as τ 0.46 s after 0.36 s with +1.18/−0.81 m/s², RMS
+    0.014 m/s: the figures that told it apart from the firmware."""
+    real = from_toml(REAL_PROFILE.read_text()).speed
+    assert p.speed.tau_s == pytest.approx(real.tau_s, rel=0.3)
+    assert p.speed.dead_time_s < 0.2 and p.speed.gain == pytest.approx(1.0, abs=0.1)
+    assert p.speed.rate_up_mps2 is None and p.speed.rate_down_mps2 is None
+    assert 0.5 * real.rms_error_mps < p.speed.rms_error_mps < 1.5 * real.rms_error_mps
 
 
 ROVER_TAU_V, ROVER_TAU_W = 0.6, 0.25
@@ -489,11 +504,11 @@ def test_external_autopilot_interrupted_is_left_in_loiter(tmp_path, external):
             p.kill()
     assert p.returncode == 130, err
     # the trim is what the vehicle flew when the test began, to 0.1 m/s and 1 m: its GUIDED
-    # loiter's speed, which rounds to 25.0 or 25.1 (four runs: two each; the exact string
-    # "trim 25.1 m/s" failed a clean CI run); not the config's 20 m/s at 900 m
+    # loiter's speed, 24.7-25.1 m/s (the TECS mode's slow tail after the climb-out; the exact
+    # string "trim 25.1 m/s" failed a clean CI run); not the config's 20 m/s at 900 m
     trims = [re.search(r"realtime clock.*; trim ([\d.]+) m/s at ([\d.-]+) m;", x) for x in lines]
     (speed, alt), = [tuple(map(float, m.groups())) for m in trims if m]  # fmt: skip
-    assert abs(speed - EXT_TRIM_MPS) <= 0.5 and abs(alt - 150.0) <= 2.0, (speed, alt)
+    assert abs(speed - EXT_TRIM_MPS) <= 0.8 and abs(alt - 150.0) <= 2.0, (speed, alt)
     assert "wing: left in loiter mode" in err and "interrupted: the " in err
     assert (out / "stopped.txt").read_text() == "interrupted\n"
     with open(out / "steps.csv", encoding="utf-8") as fh:
@@ -512,8 +527,8 @@ def test_external_autopilot_identified_about_its_current_flight(tmp_path, extern
     ≈ 32 s) identifies it as the stepped test identifies the spawned plane
     (test_realistic_sitl_plane_is_identified), a little looser (a loaded machine delays
     telemetry and the loop skips instants: -m realtime); it is left in GUIDED.  Measured:
-    speed τ 0.46 s, dead time 0.36 s, gain 1.00, accel 1.18, decel 0.81 m/s²; turn τ 0.11 s,
-    dead time 0.37 s, gain 1.01, bank limit 36.9°; 0 instants missed."""
+    speed τ 3.5 s, gain 0.96, no rate limit (TECS's first-order fit); turn τ 0.11 s, dead
+    time 0.37 s, gain 1.01, bank limit 36.9°; 0 instants missed."""
     url, port = external
     out = tmp_path / "ext"
     p = identify_cli("--mavlink", url, "--speedup", str(EXT_SPEEDUP), "--out", str(out))
@@ -521,9 +536,10 @@ def test_external_autopilot_identified_about_its_current_flight(tmp_path, extern
     assert p.returncode == 0, err
     prof = from_toml((out / "profile.toml").read_text())
     assert prof.source == f"mavlink:arduplane {url}"
-    assert prof.trim_speed_mps == pytest.approx(EXT_TRIM_MPS, abs=0.15)
-    assert prof.speed.gain == pytest.approx(1.0, abs=0.02)
-    assert 1.05 < prof.speed.rate_up_mps2 < 1.35 and 0.7 < prof.speed.rate_down_mps2 < 0.95
+    # its speed when the test starts: the cruise speed, within the TECS mode's slow tail
+    # after the climb-out (24.7-25.1 m/s measured)
+    assert prof.trim_speed_mps == pytest.approx(EXT_TRIM_MPS, abs=0.8)
+    assert_first_order_fit_of_tecs(prof)
     assert prof.turn_rate.gain == pytest.approx(1.0, abs=0.05)
     assert 0.2 < prof.turn_rate.dead_time_s < 0.55
     assert math.degrees(prof.turn_rate.bank_limit_rad) == pytest.approx(36.9, abs=1.5)

@@ -76,24 +76,46 @@ def test_roll_mode_discretisation_matches_fine_integration() -> None:
 
 
 def test_airspeed_demand_is_rate_limited_up_and_down() -> None:
+    p = PlantParams()
     af = _realistic()
     s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
     s, traj = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 3.0)
-    # demand ramps at +1.2 m/s² (a rate limit, not a lag)
-    assert traj[-1].eas_demand_mps == pytest.approx(20.0 + 1.2 * 3.0, abs=1e-9)
-    s, _ = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 10.0)
+    # the demand ramps at the TECS rate (a rate limit, not a lag)
+    assert traj[-1].eas_demand_mps == pytest.approx(20.0 + p.speed_rate_up_mps2 * 3.0, abs=1e-9)
+    s, _ = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 40.0)
     assert s.eas_mps == pytest.approx(28.0, abs=0.01)
+    assert s.speed_mode == pytest.approx((0.0, 0.0), abs=1e-3)  # the mode dies out in trim
     s, traj = _run(af, s, PlaneDemand(0.0, 20.0, 100.0), 2.0)
-    assert traj[-1].eas_demand_mps == pytest.approx(28.0 - 0.8 * 2.0, abs=1e-9)
-    # a 8 m/s step behaves like τ ≈ 4-5 s: 63 % reached after 4-6 s
-    s2 = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
-    _, traj = _run(af, s2, PlaneDemand(0.0, 28.0, 100.0), 10.0)
-    k63 = next(i for i, x in enumerate(traj) if x.eas_mps >= 20.0 + 0.632 * 8.0)
-    assert 4.0 <= (k63 + 1) * DT <= 6.0
-    # small steps reach 63 % in about a second
-    _, traj = _run(af, af.initial(0, 0, 100, 0, 20.0), PlaneDemand(0.0, 21.0, 100.0), 5.0)
-    k63 = next(i for i, x in enumerate(traj) if x.eas_mps >= 20.632)
-    assert 0.6 <= (k63 + 1) * DT <= 1.3
+    assert traj[-1].eas_demand_mps == pytest.approx(28.0 - p.speed_rate_down_mps2 * 2.0, abs=1e-9)
+
+
+def test_tecs_energy_mode_is_its_transfer_function() -> None:
+    """A 3 m/s step (17 → 20 → 23 m/s of ground speed is what the identification flies):
+    EAS against an independent computation, scipy's lsim of (k s²/ω² + 1)/((τ s + 1)
+    (s²/ω² + 2ζ s/ω + 1)) on the plant's own rate-limited demand (linear between samples,
+    as the plant takes it); the shape real ArduPlane's TECS has: most of the step at once,
+    then a dip before the slow rest, then an overshoot."""
+    from scipy import signal
+
+    p = PlantParams()
+    af = _realistic()
+    _, traj = _run(af, af.initial(0.0, 0.0, 100.0, 0.0, 20.0), PlaneDemand(0.0, 23.0, 100.0), 30.0)
+    t = np.arange(len(traj) + 1) * DT
+    dem = np.array([20.0] + [x.eas_demand_mps for x in traj]) - 20.0
+    eas = np.array([20.0] + [x.eas_mps for x in traj]) - 20.0
+    w, z, k = p.speed_mode_freq_rad_s, p.speed_mode_damping, p.speed_mode_zero_gain
+    den = np.polymul([p.speed_lag_s, 1.0], [1.0 / w**2, 2.0 * z / w, 1.0])
+    _, want, _ = signal.lsim(signal.lti([k / w**2, 0.0, 1.0], den), dem, t)
+    assert np.max(np.abs(eas - want)) < 0.01  # m/s: the lag's first-order hold at δt = 0.01
+    first_peak = int(np.argmax(eas[: round(4.0 / DT)]))
+    dip = first_peak + int(np.argmin(eas[first_peak : first_peak + round(4.0 / DT)]))
+    assert eas[first_peak] > 0.6 * 3.0 and eas[first_peak] - eas[dip] > 0.3
+    assert eas.max() > 3.0 * 1.05 and abs(eas[-1] - 3.0) < 0.05
+    # the ideal plant has none of it
+    ideal = PlaneAirframe(PlantParams(), HoldingParams(tau_speed_s=1.0), LIM, DT, False)
+    _, traj = _run(ideal, ideal.initial(0, 0, 100, 0, 20.0), PlaneDemand(0.0, 23.0, 100.0), 5.0)
+    v = np.array([x.eas_mps for x in traj])
+    assert np.all(np.diff(v) >= 0.0) and {x.speed_mode for x in traj} == {(0.0, 0.0)}
 
 
 def test_ground_speed_is_true_airspeed() -> None:

@@ -69,7 +69,7 @@ class PlaneEmulator(Emulator):
         self._initial_pose = (n, e, h, psi, v if cfg.start_airborne_guided else 0.0)
         self.s: PlaneState = self.airframe.initial(*self._initial_pose)
         if not cfg.start_airborne_guided:
-            self.s = replace(self.s, eas_mps=0.0, eas_demand_mps=0.0)
+            self.s = replace(self.s, eas_mps=0.0, eas_demand_mps=0.0, speed_mode=(0.0, 0.0))
         self._reset_guided()
         self.loiter_center = (n, e)
         self.loiter_alt_m = h

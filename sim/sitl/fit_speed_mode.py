@@ -1,0 +1,142 @@
+"""Fit the SITL plane's TECS speed channel (sim/sitl/config.py PlantParams: rate limits, lag,
+energy mode) to the speed steps of ``uavform identify`` runs (their ``steps.csv``) — how the
+defaults were obtained from real ArduPlane SITL (docs/flight.md, "The emulated speed
+channel").
+
+    python -m sim.sitl.fit_speed_mode RUN/steps.csv [RUN2/steps.csv ...] [--png FIT.png]
+
+Each change of the speed command with no altitude step and no max-rate turn within 18 s
+after it is one window (3 s before to 18 s after).  The model, on ground speed: the command
+slews at +up / −down, then passes (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)); scipy's
+least squares over every window at once.  Prints the parameters (the rates also as EAS
+at the plant's EAS2TAS) and the RMS per file; ``--png`` plots measured against fitted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import optimize, signal
+
+from sim.sitl.config import PlantParams
+from uavform.errors import InvalidValueError
+
+PRE_S, POST_S = 3.0, 18.0
+NAMES = ("up_mps2", "down_mps2", "lag_s", "freq_rad_s", "damping", "zero_gain")
+#: start, lower and upper bounds of the parameters (NAMES order)
+START = (1.2, 0.8, 0.4, 0.66, 0.55, 2.5)
+LOWER = (0.3, 0.3, 0.01, 0.1, 0.05, 0.0)
+UPPER = (5.0, 5.0, 5.0, 5.0, 0.99, 20.0)
+
+
+@dataclass(frozen=True)
+class Window:
+    source: str
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    command_mps: np.ndarray
+
+
+def windows(path: Path) -> list[Window]:
+    """The speed-step windows of one ``steps.csv``."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    try:
+        col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k != "segment"}
+        t, v, c = col["t_s"], col["speed_mps"], col["cmd_speed_mps"]
+        alt_c, w_c = col["cmd_alt_m"], col["cmd_turn_rate_rad_s"]
+    except (IndexError, KeyError, ValueError) as e:
+        raise InvalidValueError(
+            str(path), type(e).__name__, "a steps.csv of uavform identify"
+        ) from None
+    out = []
+    for i in np.flatnonzero(np.diff(c)) + 1:
+        m = (t >= t[i] - PRE_S) & (t < t[i] + POST_S)
+        if np.ptp(alt_c[m]) == 0.0 and np.ptp(w_c[m]) <= 0.2:
+            out.append(Window(str(path), t[m], v[m], c[m]))
+    return out
+
+
+def response(p: np.ndarray, w: Window) -> np.ndarray:
+    """The model's speed over a window, from the window's initial mean speed."""
+    up, down, lag, freq, damping, k = p
+    dt = float(np.median(np.diff(w.t_s)))
+    dem, x = np.empty_like(w.command_mps), w.command_mps[0]
+    for i, u in enumerate(w.command_mps):
+        x += min(max(u - x, -down * dt), up * dt)
+        dem[i] = x
+    den = np.polymul([lag, 1.0], [1.0 / freq**2, 2.0 * damping / freq, 1.0])
+    t = np.arange(dem.size) * dt
+    _, y, _ = signal.lsim(signal.lti([k / freq**2, 0.0, 1.0], den), dem - dem[0], t)
+    v0 = float(np.mean(w.speed_mps[: max(1, round((PRE_S - 1.0) / dt))]))
+    return y + v0
+
+
+def fit(wins: list[Window]) -> tuple[np.ndarray, dict[str, float]]:
+    """(parameters in NAMES order, RMS per source)."""
+    if not wins:
+        raise InvalidValueError("steps.csv", "no speed step", "a run with speed steps")
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        return np.concatenate([response(p, w) - w.speed_mps for w in wins])
+
+    sol = optimize.least_squares(resid, START, bounds=(LOWER, UPPER))
+    rms = {}
+    for src in dict.fromkeys(w.source for w in wins):
+        e = np.concatenate([response(sol.x, w) - w.speed_mps for w in wins if w.source == src])
+        rms[src] = float(np.sqrt(np.mean(e * e)))
+    return sol.x, rms
+
+
+def plot(p: np.ndarray, wins: list[Window], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, len(wins), figsize=(3.2 * len(wins), 3.0), squeeze=False)
+    for ax, w in zip(axs[0], wins, strict=True):
+        ax.plot(w.t_s, w.command_mps, color="0.6", lw=0.8, drawstyle="steps-post")
+        ax.plot(w.t_s, w.speed_mps, lw=1.2, label="measured")
+        ax.plot(w.t_s, response(p, w), "--", lw=1.2, label="fitted")
+        ax.set_xlabel("t [s]", fontsize="small")
+        ax.tick_params(labelsize="small")
+        ax.grid(True)
+    axs[0][0].set_ylabel("speed [m/s]")
+    axs[0][0].legend(fontsize="x-small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim.sitl.fit_speed_mode", description=__doc__)
+    ap.add_argument("steps", nargs="+", type=Path, help="steps.csv of uavform identify runs")
+    ap.add_argument("--png", type=Path, help="plot measured vs fitted here")
+    args = ap.parse_args(argv)
+    try:
+        wins = [w for path in args.steps for w in windows(path)]
+        p, rms = fit(wins)
+    except (OSError, InvalidValueError) as e:
+        print(f"fit_speed_mode: error: {e}", file=sys.stderr)
+        return 2
+    eas2tas = PlantParams().eas2tas
+    print(f"{len(wins)} speed steps")
+    for name, x in zip(NAMES, p, strict=True):
+        print(f"  {name:12s} {x:.3f}")
+    print(f"  as EAS at EAS2TAS {eas2tas:g}: up {p[0] / eas2tas:.3f}, down {p[1] / eas2tas:.3f}")
+    for src, r in rms.items():
+        print(f"  RMS {r:.3f} m/s  {src}")
+    if args.png is not None:
+        plot(p, wins, args.png)
+        print(f"  plot: {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
