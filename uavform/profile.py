@@ -14,6 +14,7 @@ as pure data and TOML text (no file I/O, no clock: ``created_utc`` is passed in)
     rate_up_mps2 = 1.5             # omitted: no limit identified (likewise every limit)
     rate_down_mps2 = 2.0
     rms_error_mps = 0.05
+    # mode_freq_rad_s, mode_damping, mode_zero_gain: a TECS-like channel (SpeedModel)
 
     [turn_rate]                    # ω̇ = (k·ω_c(t-d) - ω)/τ_ω, |ω| ≤ g·tan(bank_limit)/V
     tau_s = 0.6
@@ -52,6 +53,7 @@ import tomli_w
 
 from uavform.errors import InvalidValueError
 from uavform.identification import GRAVITY_MPS2, AltitudeFit, BankLimit, FirstOrderFit
+from uavform.identification_tecs import EnergyModeFit
 from uavform.models import HoldingParams
 from uavform.types import VehicleLimits, require_finite
 
@@ -72,7 +74,10 @@ def _check(obj: object, nonneg: tuple[str, ...] = (), limits: tuple[str, ...] = 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SpeedModel:
-    """The speed channel of (4.3): τ_v (0 = instant), dead time, gain, acceleration limits."""
+    """The speed channel of (4.3): τ_v (0 = instant), dead time, gain, acceleration limits;
+    with the three ``mode_*`` (all or none) a TECS-like channel instead: the command slews
+    at the rates, then passes (k s²/ω² + 1)/((τ_v s + 1)(s²/ω² + 2ζ s/ω + 1))
+    (:mod:`uavform.identification_tecs`; dead time 0, gain 1)."""
 
     tau_s: float
     dead_time_s: float
@@ -80,11 +85,43 @@ class SpeedModel:
     rate_up_mps2: float | None = None
     rate_down_mps2: float | None = None
     rms_error_mps: float
+    mode_freq_rad_s: float | None = None  # ω
+    mode_damping: float | None = None  # ζ
+    mode_zero_gain: float | None = None  # k
 
     def __post_init__(self) -> None:
         _check(self, ("tau_s", "dead_time_s", "rms_error_mps"), ("rate_up_mps2", "rate_down_mps2"))
         if not self.gain > 0.0:
             raise InvalidValueError("gain", self.gain, "> 0")
+        mode = (self.mode_freq_rad_s, self.mode_damping, self.mode_zero_gain)
+        if self.has_mode:
+            if not self.mode_freq_rad_s > 0.0:
+                raise InvalidValueError("mode_freq_rad_s", self.mode_freq_rad_s, "> 0")
+            if not 0.0 < self.mode_damping < 1.0:
+                raise InvalidValueError("mode_damping", self.mode_damping, "within (0, 1)")
+            if not self.mode_zero_gain >= 0.0:
+                raise InvalidValueError("mode_zero_gain", self.mode_zero_gain, ">= 0")
+            if self.rate_up_mps2 is None or self.rate_down_mps2 is None:
+                missing = "rate_up_mps2" if self.rate_up_mps2 is None else "rate_down_mps2"
+                raise InvalidValueError(missing, None, "a rate with the mode_* keys")
+        elif any(x is not None for x in mode):
+            names = ("mode_freq_rad_s", "mode_damping", "mode_zero_gain")
+            missing = next(n for n, x in zip(names, mode, strict=True) if x is None)
+            raise InvalidValueError(missing, None, "all three mode_* keys, or none")
+
+    @property
+    def has_mode(self) -> bool:
+        """Whether this is the TECS-like channel (all three ``mode_*`` given)."""
+        return None not in (self.mode_freq_rad_s, self.mode_damping, self.mode_zero_gain)
+
+    @classmethod
+    def from_mode_fit(cls, fit: EnergyModeFit) -> SpeedModel:
+        return cls(
+            tau_s=fit.tau_s, dead_time_s=0.0, gain=1.0, rate_up_mps2=fit.rate_up,
+            rate_down_mps2=fit.rate_down, rms_error_mps=fit.rms_error,
+            mode_freq_rad_s=fit.freq_rad_s, mode_damping=fit.damping,
+            mode_zero_gain=fit.zero_gain,
+        )  # fmt: skip
 
     @classmethod
     def from_fit(cls, fit: FirstOrderFit) -> SpeedModel:

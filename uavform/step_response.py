@@ -113,3 +113,42 @@ def simulate_altitude(t, h_c, d, tau_a, tau_b, climb=math.inf, sink=math.inf) ->
         return hs, (hs[-1], rho + ed[-1])
 
     return _evaluate(t, [p[0] for p in pieces], piece, (targets[0], 0.0))
+
+
+def simulate_energy_mode(t, u, rate_up, rate_down, tau, freq, damping, zero_gain) -> np.ndarray:
+    """y(t) of a TECS-like speed channel: the command u (a zero-order hold on the grid
+    ``t``: u[i] from t[i] on) slews at ≤ rate_up / rate_down into the demand d, and y = G(s)·d with
+    G = (k s²/ω² + 1) / ((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (k = ``zero_gain``, ω = ``freq``,
+    ζ = ``damping``): most of a step at once, a dip as the energy is traded back, a slow
+    rest (ArduPlane's TECS; sim/sitl PlantParams).  y(t0) = u(t0), settled; d is exact at
+    the samples and linear in between (as the SITL plant takes it), G exact for that on
+    any grid (a first-order hold: one matrix exponential per distinct sample interval)."""
+    from scipy import linalg, signal
+
+    t = np.asarray(t, float)
+    u = np.asarray(u, float)
+    a, b, c, _ = signal.tf2ss(
+        [zero_gain / freq**2, 0.0, 1.0],
+        np.polymul([tau, 1.0], [1.0 / freq**2, 2.0 * damping / freq, 1.0]),
+    )
+    n = a.shape[0]
+    m = np.zeros((n + 2, n + 2))
+    m[:n, :n], m[:n, n], m[n, n + 1] = a, b[:, 0], 1.0
+    steps: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    x = np.zeros(n)
+    y = np.empty_like(t)
+    y[0] = u[0]
+    dem = 0.0  # d − u(t0)
+    for i in range(1, t.size):
+        h = float(t[i] - t[i - 1])
+        # the command held over the interval is its value at the interval's start
+        nxt = dem + min(max(u[i - 1] - u[0] - dem, -rate_down * h), rate_up * h)
+        key = round(h, 9)
+        if key not in steps:
+            e = linalg.expm(m * h)
+            steps[key] = (e[:n, :n], e[:n, n], e[:n, n + 1] / h)
+        phi, g0, g1 = steps[key]
+        x = phi @ x + g0 * dem + g1 * (nxt - dem)
+        dem = nxt
+        y[i] = float(c[0] @ x) + u[0]
+    return y

@@ -55,18 +55,18 @@ class PlantParams:
     side_force_per_s: float = 1.6
     #: Airspeed (TECS): the demand slews at these rates (on EAS), then passes TECS's
     #: energy exchange, fitted to real ArduPlane SITL's speed steps (plane.parm, 17-23 m/s,
-    #: 11 steps of 2 identification runs; docs/flight.md "The emulated speed channel"):
+    #: the 6 steps of an identification run; docs/flight.md "The emulated speed channel"):
     #: EAS = (k s²/ω² + 1) / ((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) · demand, τ =
     #: ``speed_lag_s``, ω = ``speed_mode_freq_rad_s``, ζ = ``speed_mode_damping``, k =
     #: ``speed_mode_zero_gain`` — a fast rise past most of the step, a dip as the pitch
     #: loop trades the energy back, a slow tail (RMS 0.25 m/s to the real traces; the rate
     #: limit and lag alone: 0.64-0.72).  ``speed_mode_freq_rad_s`` 0: no mode (the lag only).
-    speed_rate_up_mps2: float = 1.3
-    speed_rate_down_mps2: float = 0.76
-    speed_lag_s: float = 0.3
+    speed_rate_up_mps2: float = 1.28
+    speed_rate_down_mps2: float = 0.77
+    speed_lag_s: float = 0.21
     speed_mode_freq_rad_s: float = 0.76
-    speed_mode_damping: float = 0.51
-    speed_mode_zero_gain: float = 2.25
+    speed_mode_damping: float = 0.5
+    speed_mode_zero_gain: float = 2.2
     eas2tas: float = 1.07
     roll_limit_rad: float = math.radians(45.0)  # LIM_ROLL_CD 4500
     heading_p: float = math.radians(50.0)  # GUIDED_P 5000 cd of bank per rad of error

@@ -7,8 +7,9 @@ channel").
 
 Each change of the speed command with no altitude step and no max-rate turn within 18 s
 after it is one window (3 s before to 18 s after).  The model, on ground speed: the command
-slews at +up / −down, then passes (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)); scipy's
-least squares over every window at once.  Prints the parameters (the rates also as EAS
+slews at +up / −down, then passes (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)); fitted
+over every window at once by :func:`uavform.identification_tecs.fit_energy_mode` (what
+``uavform identify`` fits on its own speed steps).  Prints the parameters (the rates also as EAS
 at the plant's EAS2TAS) and the RMS per file; ``--png`` plots measured against fitted.
 """
 
@@ -17,33 +18,21 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import optimize, signal
 
 from sim.sitl.config import PlantParams
 from uavform.errors import InvalidValueError
+from uavform.identification import Channel, StepRecord
+from uavform.identification_tecs import EnergyModeFit, fit_energy_mode, offset_response
 
 PRE_S, POST_S = 3.0, 18.0
 NAMES = ("up_mps2", "down_mps2", "lag_s", "freq_rad_s", "damping", "zero_gain")
-#: start, lower and upper bounds of the parameters (NAMES order)
-START = (1.2, 0.8, 0.4, 0.66, 0.55, 2.5)
-LOWER = (0.3, 0.3, 0.01, 0.1, 0.05, 0.0)
-UPPER = (5.0, 5.0, 5.0, 5.0, 0.99, 20.0)
 
 
-@dataclass(frozen=True)
-class Window:
-    source: str
-    t_s: np.ndarray
-    speed_mps: np.ndarray
-    command_mps: np.ndarray
-
-
-def windows(path: Path) -> list[Window]:
-    """The speed-step windows of one ``steps.csv``."""
+def windows(path: Path) -> list[StepRecord]:
+    """The speed-step windows of one ``steps.csv`` as step records (``label``: the file)."""
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     try:
@@ -58,42 +47,28 @@ def windows(path: Path) -> list[Window]:
     for i in np.flatnonzero(np.diff(c)) + 1:
         m = (t >= t[i] - PRE_S) & (t < t[i] + POST_S)
         if np.ptp(alt_c[m]) == 0.0 and np.ptp(w_c[m]) <= 0.2:
-            out.append(Window(str(path), t[m], v[m], c[m]))
+            out.append(StepRecord(Channel.SPEED, t[m], c[m], v[m], label=str(path)))
     return out
 
 
-def response(p: np.ndarray, w: Window) -> np.ndarray:
-    """The model's speed over a window, from the window's initial mean speed."""
-    up, down, lag, freq, damping, k = p
-    dt = float(np.median(np.diff(w.t_s)))
-    dem, x = np.empty_like(w.command_mps), w.command_mps[0]
-    for i, u in enumerate(w.command_mps):
-        x += min(max(u - x, -down * dt), up * dt)
-        dem[i] = x
-    den = np.polymul([lag, 1.0], [1.0 / freq**2, 2.0 * damping / freq, 1.0])
-    t = np.arange(dem.size) * dt
-    _, y, _ = signal.lsim(signal.lti([k / freq**2, 0.0, 1.0], den), dem - dem[0], t)
-    v0 = float(np.mean(w.speed_mps[: max(1, round((PRE_S - 1.0) / dt))]))
-    return y + v0
+def params(f: EnergyModeFit) -> tuple[float, ...]:
+    """The fit's parameters in NAMES order (simulate_energy_mode's)."""
+    return (f.rate_up, f.rate_down, f.tau_s, f.freq_rad_s, f.damping, f.zero_gain)
 
 
-def fit(wins: list[Window]) -> tuple[np.ndarray, dict[str, float]]:
-    """(parameters in NAMES order, RMS per source)."""
-    if not wins:
+def fit(recs: list[StepRecord]) -> tuple[tuple[float, ...], dict[str, float]]:
+    """(parameters in NAMES order, RMS per source file): :func:`fit_energy_mode`."""
+    if not recs:
         raise InvalidValueError("steps.csv", "no speed step", "a run with speed steps")
-
-    def resid(p: np.ndarray) -> np.ndarray:
-        return np.concatenate([response(p, w) - w.speed_mps for w in wins])
-
-    sol = optimize.least_squares(resid, START, bounds=(LOWER, UPPER))
+    p = params(fit_energy_mode(recs))
     rms = {}
-    for src in dict.fromkeys(w.source for w in wins):
-        e = np.concatenate([response(sol.x, w) - w.speed_mps for w in wins if w.source == src])
+    for src in dict.fromkeys(r.label for r in recs):
+        e = np.concatenate([offset_response(p, r) - r.response for r in recs if r.label == src])
         rms[src] = float(np.sqrt(np.mean(e * e)))
-    return sol.x, rms
+    return p, rms
 
 
-def plot(p: np.ndarray, wins: list[Window], path: Path) -> None:
+def plot(p: tuple[float, ...], wins: list[StepRecord], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -101,9 +76,9 @@ def plot(p: np.ndarray, wins: list[Window], path: Path) -> None:
 
     fig, axs = plt.subplots(1, len(wins), figsize=(3.2 * len(wins), 3.0), squeeze=False)
     for ax, w in zip(axs[0], wins, strict=True):
-        ax.plot(w.t_s, w.command_mps, color="0.6", lw=0.8, drawstyle="steps-post")
-        ax.plot(w.t_s, w.speed_mps, lw=1.2, label="measured")
-        ax.plot(w.t_s, response(p, w), "--", lw=1.2, label="fitted")
+        ax.plot(w.t_s, w.command, color="0.6", lw=0.8, drawstyle="steps-post")
+        ax.plot(w.t_s, w.response, lw=1.2, label="measured")
+        ax.plot(w.t_s, offset_response(p, w), "--", lw=1.2, label="fitted")
         ax.set_xlabel("t [s]", fontsize="small")
         ax.tick_params(labelsize="small")
         ax.grid(True)

@@ -8,7 +8,7 @@ what happens after that, in two flavours:
 * **realistic** (ArduPlane-like, :class:`~sim.sitl.config.PlantParams` defaults measured
   on ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode φ̈
   = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
-  demand is rate-limited (+1.3 / −0.76 m/s², TECS), then followed through TECS's energy
+  demand is rate-limited (+1.28 / −0.77 m/s², TECS), then followed through TECS's energy
   exchange (a short lag and a lightly damped ~0.12 Hz mode with a pair of zeros: a fast
   rise, a dip, a slow tail; fitted to real ArduPlane SITL), and V_tas = EAS2TAS · EAS. As
   on ArduPlane SITL the roll rate is capped (``roll_rate_max_rad_s``) and the airframe

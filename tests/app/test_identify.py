@@ -142,6 +142,7 @@ def test_first_order_model_is_recovered_within_tolerances():
     assert p.altitude.max_climb_rate_mps == pytest.approx(CLIMB, rel=0.05)
     assert p.altitude.max_sink_rate_mps == pytest.approx(SINK, rel=0.05)
     assert p.speed.rate_up_mps2 is None and p.speed.rate_down_mps2 is None
+    assert not p.speed.has_mode and res.speed_mode is None  # RMS ~1e-6: nothing to claim
     assert p.turn_rate.bank_limit_rad is None and res.bank is None
     assert len(res.saturated_turns) == 2 and not any(s.bank_limited for s in res.saturated_turns)
     assert p.holding_params().turn_rate_gain == pytest.approx(0.8, rel=0.02)

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from bridges.mavlink.vocabulary import PlaneMode
+from sim.sitl.config import PlantParams
 from tests.fixtures.fake_autopilot import FakeAdapter
 from uavform.app import config
 from uavform.app.cli import main
@@ -263,14 +264,14 @@ def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
     0.8 Hz, ζ 0.48 roll mode, airframe turn gain 0.75, TECS +1.3/−0.76 m/s² on EAS and its
     energy mode, EAS2TAS 1.07, LIM_ROLL 45°) through the adapters of ``simulate --via
     mavlink`` (turn hold for k = 0.75, ground-speed commands turned into airspeed).
-    Measured: speed τ 3.72 s, no dead time, gain 0.98, no rate limit, RMS 0.54 m/s — the
-    first-order fit of TECS's fast rise, dip and slow tail, as poor as on the real firmware
-    (:func:`assert_first_order_fit_of_tecs`); turn τ 0.11 s, dead time 0.37 s, gain 1.01
-    (the airframe's 0.75 × 1.01 = 0.76 once the adapter's compensation is taken out), bank
-    limit 36.7° = atan(0.75·tan 45°); altitude as the ideal plane's."""
+    Measured: the speed channel TECS-like, the plant's numbers (:func:`assert_tecs_recovered`;
+    its first-order fit τ 3.7 s, RMS 0.54 m/s, as poor as on the firmware); turn τ 0.11 s,
+    dead time 0.37 s, gain 1.01 (the airframe's 0.75 × 1.01 = 0.76 once the adapter's
+    compensation is taken out), bank limit 36.7° = atan(0.75·tan 45°); altitude as the
+    ideal plane's."""
     p, _, _ = identify_sitl(tmp_path, capsys)
     assert p.source == "sitl:holding-realistic"
-    assert_first_order_fit_of_tecs(p)
+    assert_tecs_recovered(p)
     assert p.turn_rate.gain * 0.75 == pytest.approx(0.75, abs=0.02)
     assert 0.23 < p.turn_rate.dead_time_s < 0.5 and p.turn_rate.tau_s < 0.3
     bank = math.degrees(math.atan(0.75 * math.tan(math.radians(45.0))))
@@ -280,21 +281,21 @@ def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
     assert p.turn_rate.rms_error_rad_s < 0.01
 
 
-#: the real firmware's profile (ArduPlane SITL, plane.parm; configs/profiles)
-REAL_PROFILE = REPO / "configs" / "profiles" / "arduplane_real_sitl.toml"
-
-
-def assert_first_order_fit_of_tecs(p) -> None:
-    """The speed channel identifies as real ArduPlane's does (τ 3.44 s, gain 1.02, RMS
-    0.48 m/s; 3.51 s, 1.07, 0.45 in a second run): a slow first-order fit, no rate limit
-    found, a fit RMS of a few tenths of a m/s.  The emulation's previous TECS, a rate
-    limit and a 0.5 s lag, identified as τ 0.46 s after 0.36 s with +1.18/−0.81 m/s², RMS
-    0.014 m/s: the figures that told it apart from the firmware."""
-    real = from_toml(REAL_PROFILE.read_text()).speed
-    assert p.speed.tau_s == pytest.approx(real.tau_s, rel=0.3)
-    assert p.speed.dead_time_s < 0.2 and p.speed.gain == pytest.approx(1.0, abs=0.1)
-    assert p.speed.rate_up_mps2 is None and p.speed.rate_down_mps2 is None
-    assert 0.5 * real.rms_error_mps < p.speed.rms_error_mps < 1.5 * real.rms_error_mps
+def assert_tecs_recovered(p) -> None:
+    """The speed channel is identified TECS-like (the profile's mode_* keys) with the
+    plant's own numbers (sim/sitl PlantParams; rates on ground speed, EAS2TAS 1.07): rates,
+    ω, ζ within 3 %, k within 5 %, τ within 0.05 s.  Measured on the stepped clock: 1.37 /
+    0.822 m/s², τ 0.222 s, ω 0.761 rad/s, ζ 0.499, k 2.208 (RMS 0.006 m/s; its first-order
+    fit, as on the firmware: τ 3.42 s, RMS 0.42 m/s); with 10 s holds RMS 0.05 m/s."""
+    plant, s = PlantParams(), p.speed
+    assert s.has_mode and s.dead_time_s == 0.0 and s.gain == 1.0
+    assert s.rate_up_mps2 == pytest.approx(plant.speed_rate_up_mps2 * plant.eas2tas, rel=0.03)
+    assert s.rate_down_mps2 == pytest.approx(plant.speed_rate_down_mps2 * plant.eas2tas, rel=0.03)
+    assert s.tau_s == pytest.approx(plant.speed_lag_s, abs=0.05)
+    assert s.mode_freq_rad_s == pytest.approx(plant.speed_mode_freq_rad_s, rel=0.03)
+    assert s.mode_damping == pytest.approx(plant.speed_mode_damping, rel=0.03)
+    assert s.mode_zero_gain == pytest.approx(plant.speed_mode_zero_gain, rel=0.05)
+    assert s.rms_error_mps < 0.1
 
 
 ROVER_TAU_V, ROVER_TAU_W = 0.6, 0.25
@@ -527,7 +528,7 @@ def test_external_autopilot_identified_about_its_current_flight(tmp_path, extern
     ≈ 32 s) identifies it as the stepped test identifies the spawned plane
     (test_realistic_sitl_plane_is_identified), a little looser (a loaded machine delays
     telemetry and the loop skips instants: -m realtime); it is left in GUIDED.  Measured:
-    speed τ 3.5 s, gain 0.96, no rate limit (TECS's first-order fit); turn τ 0.11 s, dead
+    speed TECS-like with the plant's numbers (:func:`assert_tecs_recovered`); turn τ 0.11 s, dead
     time 0.37 s, gain 1.01, bank limit 36.9°; 0 instants missed."""
     url, port = external
     out = tmp_path / "ext"
@@ -539,7 +540,7 @@ def test_external_autopilot_identified_about_its_current_flight(tmp_path, extern
     # its speed when the test starts: the cruise speed, within the TECS mode's slow tail
     # after the climb-out (24.7-25.1 m/s measured)
     assert prof.trim_speed_mps == pytest.approx(EXT_TRIM_MPS, abs=0.8)
-    assert_first_order_fit_of_tecs(prof)
+    assert_tecs_recovered(prof)
     assert prof.turn_rate.gain == pytest.approx(1.0, abs=0.05)
     assert 0.2 < prof.turn_rate.dead_time_s < 0.55
     assert math.degrees(prof.turn_rate.bank_limit_rad) == pytest.approx(36.9, abs=1.5)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import textwrap
 
@@ -295,3 +296,31 @@ def test_a_ground_vehicle_profile_has_no_altitude_table():
     with pytest.raises(InvalidValueError) as err:  # a table that is there must be one
         from_dict(set_key(to_dict(GROUND), "altitude", 3.0))
     assert err.value.field == "altitude"
+
+
+TECS = dataclasses.replace(
+    FULL,
+    speed=SpeedModel(
+        tau_s=0.21, dead_time_s=0.0, gain=1.0, rate_up_mps2=1.37, rate_down_mps2=0.82,
+        rms_error_mps=0.25, mode_freq_rad_s=0.76, mode_damping=0.5, mode_zero_gain=2.2,
+    ),
+)  # fmt: skip
+
+
+def test_a_tecs_like_speed_channel_round_trips_and_is_checked():
+    text = to_toml(TECS)
+    assert "mode_freq_rad_s = 0.76" in text and from_toml(text) == TECS
+    assert TECS.speed.has_mode and not FULL.speed.has_mode
+    assert TECS.holding_params().tau_speed_s == 0.21  # the lag; the mode is the mapping's
+    for key, bad in (("mode_freq_rad_s", 0.0), ("mode_damping", 1.0), ("mode_zero_gain", -1.0),
+                     ("mode_damping", "x")):  # fmt: skip
+        with pytest.raises(InvalidValueError) as err:
+            from_dict(set_key(to_dict(TECS), f"speed.{key}", bad))
+        assert err.value.field == f"speed.{key}"
+    for key in ("mode_freq_rad_s", "mode_damping", "mode_zero_gain"):  # all three or none
+        with pytest.raises(InvalidValueError) as err:
+            from_dict(set_key(to_dict(TECS), f"speed.{key}", KeyError))
+        assert err.value.field == f"speed.{key}" and "all three" in err.value.allowed
+    with pytest.raises(InvalidValueError) as err:  # the mode needs its rates
+        from_dict(set_key(to_dict(TECS), "speed.rate_down_mps2", KeyError))
+    assert err.value.field == "speed.rate_down_mps2"

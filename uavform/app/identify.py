@@ -33,11 +33,20 @@ from uavform.identification import (
     fit_first_order,
     turn_rate_limit,
 )
+from uavform.identification_tecs import EnergyModeFit, fit_energy_mode, offset_response
 from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
 from uavform.step_plan import PlanSegment, StepPlan
 from uavform.step_response import simulate_altitude, simulate_first_order
 from uavform.types import HoldCommand, VehicleLimits, VehicleState
 
+#: the speed channel is TECS-like (uavform.identification_tecs) when that model's fit RMS
+#: is below the first-order fit's by MODE_CLAIM_RATIO (the first-order fit's above
+#: MODE_CLAIM_FLOOR_MPS) and its zeros make the energy exchange's fast rise and dip
+#: (k ≥ MODE_MIN_ZERO_GAIN; k ≤ 1 is a plain low-pass, e.g. a lag ahead of a dead time).
+#: Real ArduPlane SITL: 0.45 / 0.25 = 1.8, k 2.2; a first-order vehicle: ≤ 1
+MODE_CLAIM_RATIO = 1.5
+MODE_CLAIM_FLOOR_MPS = 0.05
+MODE_MIN_ZERO_GAIN = 1.5
 #: a max-rate turn is bank limited when its steady |ω| is below this fraction of k_ω·|ω_c|
 BANK_LIMITED_BELOW = 0.9
 #: the steady turn rate of a max-rate turn: the mean over this last fraction of the turn
@@ -212,6 +221,8 @@ class IdentifyResult:
 
     profile: VehicleProfile
     speed: FirstOrderFit
+    #: the TECS-like fit of the speed channel; the profile's when claimed (MODE_CLAIM_RATIO)
+    speed_mode: EnergyModeFit | None
     turn_rate: FirstOrderFit
     altitude: AltitudeFit | None  # None: a ground vehicle (no altitude steps)
     bank: BankLimit | None
@@ -340,6 +351,12 @@ def identify_vehicle(
     )
     by = {c: [r for r in records if r.channel is c] for c in Channel}
     speed = fit_first_order(by[Channel.SPEED], rate_limits=True)
+    mode = fit_energy_mode(by[Channel.SPEED]) if speed.rms_error > MODE_CLAIM_FLOOR_MPS else None
+    tecs = (
+        mode is not None
+        and mode.rms_error * MODE_CLAIM_RATIO < speed.rms_error
+        and mode.zero_gain >= MODE_MIN_ZERO_GAIN
+    )
     turn = fit_first_order(by[Channel.TURN_RATE], rate_limits=False)
     alt = fit_altitude(by[Channel.ALTITUDE]) if plan.steps.altitude else None
     sat = _saturated_turns(plan, samples, turn.gain)
@@ -353,14 +370,14 @@ def identify_vehicle(
         vehicle=name,
         source=source,
         created_utc=created_utc,
-        speed=SpeedModel.from_fit(speed),
+        speed=SpeedModel.from_mode_fit(mode) if tecs else SpeedModel.from_fit(speed),
         turn_rate=TurnRateModel.from_fit(turn, bank),
         altitude=None if alt is None else AltitudeModel.from_fit(alt),
         trim_speed_mps=trim.speed_mps,
         min_speed_mps=limits.min_speed_mps,
         max_speed_mps=limits.max_speed_mps,
     )
-    return IdentifyResult(profile, speed, turn, alt, bank, sat, records, samples, plan)
+    return IdentifyResult(profile, speed, mode, turn, alt, bank, sat, records, samples, plan)
 
 
 def model_response(profile: VehicleProfile, record: StepRecord) -> np.ndarray:
@@ -374,6 +391,12 @@ def model_response(profile: VehicleProfile, record: StepRecord) -> np.ndarray:
         z = simulate_altitude(
             record.t_s, record.command, a.dead_time_s, tau_a, tau_b,
             a.max_climb_rate_mps or inf, a.max_sink_rate_mps or inf,
+        )  # fmt: skip
+    elif record.channel is Channel.SPEED and profile.speed.has_mode:
+        s = profile.speed  # anchored at its trim before the step, as fitted
+        return offset_response(
+            (s.rate_up_mps2, s.rate_down_mps2, s.tau_s, s.mode_freq_rad_s, s.mode_damping,
+             s.mode_zero_gain), record,
         )  # fmt: skip
     else:
         s, w = profile.speed, profile.turn_rate

@@ -104,6 +104,18 @@ def _limit(x: float | None, unit: str) -> str:
     return "none" if x is None else f"{x:.3g} {unit}"
 
 
+def _mode(result: IdentifyResult) -> str:
+    """The TECS-like speed channel's line, when the profile has it."""
+    s, f = result.profile.speed, result.speed
+    if not s.has_mode:
+        return ""
+    return (
+        f"\n             TECS-like: energy mode ω {s.mode_freq_rad_s:.3f} rad/s, ζ "
+        f"{s.mode_damping:.3f}, k {s.mode_zero_gain:.3f} (a first-order fit: τ {f.tau_s:.2f} s, "
+        f"RMS {f.rms_error:.3g} m/s)"
+    )
+
+
 def describe(result: IdentifyResult) -> str:
     """The profile's numbers with the fit RMS, a line per channel."""
     p = result.profile
@@ -118,7 +130,7 @@ def describe(result: IdentifyResult) -> str:
         f"profile of {p.vehicle} ({p.source}, trim {p.trim_speed_mps:g} m/s)",
         f"  speed      τ {s.tau_s:.3f} s, dead time {s.dead_time_s:.3f} s, gain {s.gain:.3f}, "
         f"accel {_limit(s.rate_up_mps2, 'm/s²')}, decel {_limit(s.rate_down_mps2, 'm/s²')}; "
-        f"RMS {s.rms_error_mps:.3g} m/s",
+        f"RMS {s.rms_error_mps:.3g} m/s" + _mode(result),
         f"  turn rate  τ {w.tau_s:.3f} s, dead time {w.dead_time_s:.3f} s, gain {w.gain:.3f}, "
         f"bank limit {bank}; RMS {w.rms_error_rad_s:.3g} rad/s",
         "  altitude   none (a ground vehicle)" if a is None else
