@@ -45,10 +45,15 @@ def formation_rates(
 ) -> tuple[float, float]:
     """Ḟ = [l̇, η̇] of (4.9): l̇ = V_k cos γ − V_j cos η,
     η̇ = (V_j sin η − V_k sin γ) / l − ω_j."""
-    return (
-        v * cos(gamma) - vj * cos(eta),
-        (vj * sin(eta) - v * sin(gamma)) / l - wj,
-    )
+    return formation_rates_sc(l, sin(gamma), cos(gamma), sin(eta), cos(eta), v, vj, wj)
+
+
+def formation_rates_sc(
+    l: float, sg: float, cg: float, se: float, ce: float, v: float, vj: float, wj: float
+) -> tuple[float, float]:
+    """:func:`formation_rates` (4.9) of sin γ, cos γ, sin η, cos η computed once (a
+    controller step shares them with S (4.13) and g⁻¹)."""
+    return (v * cg - vj * ce, (vj * se - v * sg) / l - wj)
 
 
 def sinc(z: float) -> float:
@@ -78,4 +83,11 @@ def arc_displacement(
     return r * (math.sin(psi + dpsi) - math.sin(psi)), r * (math.cos(psi) - math.cos(psi + dpsi))
 
 
-__all__ = ["arc_displacement", "formation_rates", "relative_polar", "sinc", "sinc_prime"]
+__all__ = [
+    "arc_displacement",
+    "formation_rates",
+    "formation_rates_sc",
+    "relative_polar",
+    "sinc",
+    "sinc_prime",
+]

@@ -17,7 +17,12 @@ from uavform.controllers._formation import (
     vk_squared_term,
 )
 from uavform.governor import approach
-from uavform.kinematics import arc_displacement, formation_rates, relative_polar
+from uavform.kinematics import (
+    arc_displacement,
+    formation_rates,
+    formation_rates_sc,
+    relative_polar,
+)
 from uavform.shaping import _toward
 from uavform.types import wrap_2pi, wrap_pi
 
@@ -55,13 +60,18 @@ def test_formation_terms_and_inverse():
             _floats(-35, 35), _floats(0, 30), _floats(-0.5, 0.5), _floats(-2, 2),
             _floats(-0.2, 0.2)]  # fmt: skip
     for args in zip(*cols, strict=True):
-        assert F.s_terms(*args) == s_terms(*args)
         l, eta, gam, v, vj, wj = args[:6]
+        trig = (math.sin(gam), math.cos(gam), math.sin(eta), math.cos(eta))
+        rest = args[3:]
+        # the compiled trig-taking forms against the scalar angle-taking functions
+        assert F.s_terms_sc(l, *trig, *rest) == s_terms(*args)
         rates = formation_rates(l, eta, gam, v, vj, wj)
-        assert F.sliding_terms(*args, *rates) == sliding_terms(*args, *rates)
-        assert F.vk_squared_term(l, gam) == vk_squared_term(l, gam)
+        assert formation_rates_sc(l, *trig, v, vj, wj) == rates
+        assert F.sliding_terms_sc(l, *trig, *rest, *rates) == sliding_terms(*args, *rates)
+        assert F.vk_squared_term_sc(l, *trig[:2]) == vk_squared_term(l, gam)
         if abs(v) > 0.1:
-            assert F.g_solve(l, gam, v, args[4], args[5]) == g_solve(l, gam, v, args[4], args[5])
+            w1, w2 = args[4], args[5]
+            assert F.g_solve_sc(l, *trig[:2], v, w1, w2) == g_solve(l, gam, v, w1, w2)
 
 
 @pytest.mark.parametrize(

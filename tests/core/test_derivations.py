@@ -28,7 +28,6 @@ import pytest
 from uavform import geometry
 from uavform.controllers._formation import (
     Guards,
-    formation_rates,
     g_matrix,
     g_solve,
     measure,
@@ -36,6 +35,7 @@ from uavform.controllers._formation import (
     sliding_terms,
     vk_squared_term,
 )
+from uavform.kinematics import formation_rates
 from uavform.types import FormationSetpoint, Pose, VehicleState
 
 N_STATES = 300

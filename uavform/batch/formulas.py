@@ -11,10 +11,10 @@ import math
 import numpy as np
 
 from uavform.batch._jit import jit
-from uavform.controllers._formation import g_solve as _g_solve
-from uavform.controllers._formation import s_terms as _s_terms
-from uavform.controllers._formation import sliding_terms as _sliding_terms
-from uavform.controllers._formation import vk_squared_term as _vk_squared_term
+from uavform.controllers._formation import g_solve_sc as _g_solve_sc
+from uavform.controllers._formation import s_terms_sc as _s_terms_sc
+from uavform.controllers._formation import sliding_terms_sc as _sliding_terms_sc
+from uavform.controllers._formation import vk_squared_term_sc as _vk_squared_term_sc
 from uavform.kinematics import arc_displacement
 
 TWO_PI = 2.0 * math.pi
@@ -22,10 +22,11 @@ TWO_PI = 2.0 * math.pi
 # the scalar functions themselves where numba compiles them as they are (plain float
 # arithmetic and math calls): one source for both engines
 arc = jit(arc_displacement)  # (4.2)
-g_solve = jit(_g_solve)  # u = g⁻¹(·) w of (4.12)
-s_terms = jit(_s_terms)  # S of (4.13)
-sliding_terms = jit(_sliding_terms)  # T of (4.21)
-vk_squared_term = jit(_vk_squared_term)  # the V_k² term of (4.30)
+# (of sin γ, cos γ, sin η, cos η computed once, as the controllers' error_state does)
+g_solve_sc = jit(_g_solve_sc)  # u = g⁻¹(·) w of (4.12)
+s_terms_sc = jit(_s_terms_sc)  # S of (4.13)
+sliding_terms_sc = jit(_sliding_terms_sc)  # T of (4.21)
+vk_squared_term_sc = jit(_vk_squared_term_sc)  # the V_k² term of (4.30)
 
 
 @jit

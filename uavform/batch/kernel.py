@@ -26,16 +26,16 @@ from uavform.batch.formulas import (
     approach,
     arc,
     clip,
-    g_solve,
+    g_solve_sc,
     minmax,
     polar,
     py_mod,
-    s_terms,
-    sliding_terms,
+    s_terms_sc,
+    sliding_terms_sc,
     step_position,
     switch,
     toward,
-    vk_squared_term,
+    vk_squared_term_sc,
     wrap_pi,
 )
 
@@ -392,16 +392,17 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         acc[f, M_EV_SPEED] += 1.0
     e1 = sp_l - l_true
     e2 = wrap_pi(sp_b - eta)
-    ldot = v * math.cos(gam) - vj * math.cos(eta)
-    etadot = (vj * math.sin(eta) - v * math.sin(gam)) / l - wj
+    sgam, cgam, seta, ceta = math.sin(gam), math.cos(gam), math.sin(eta), math.cos(eta)
+    ldot = v * cgam - vj * ceta
+    etadot = (vj * seta - v * sgam) / l - wj
     ed1 = sp_ld - ldot
     ed2 = sp_bd - etadot
     if ctype == 1:  # C1 (4.15)
-        s1, s2 = s_terms(l, eta, gam, v, vj, wj, lvdot, lwdot)
+        s1, s2 = s_terms_sc(l, sgam, cgam, seta, ceta, v, vj, wj, lvdot, lwdot)
         w1 = -sp_la + s1 - k1 * ed1 - e1
         w2 = -sp_ba + s2 - k2 * ed2 - e2
     elif ctype == 2:  # C2 (4.24)
-        t1, t2 = sliding_terms(l, eta, gam, v, vj, wj, lvdot, lwdot, ldot, etadot)
+        t1, t2 = sliding_terms_sc(l, sgam, cgam, seta, ceta, v, vj, wj, lvdot, lwdot, ldot, etadot)
         r1 = ed1 + k1 * e1
         r2 = ed2 + k2 * e2
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
@@ -410,7 +411,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         w1 = -sp_la - t1 - k1 * ed1 - phi1
         w2 = -sp_ba - t2 - k2 * ed2 - phi2
     else:  # C3 (4.30)
-        q1, q2 = vk_squared_term(l, gam)
+        q1, q2 = vk_squared_term_sc(l, sgam, cgam)
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
         w1 = (
             -sp_la + q1 * v * v - 2.0 * k1 * ed1 - k1 * k1 * e1
@@ -420,7 +421,7 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
             -sp_ba + q2 * v * v - 2.0 * k2 * ed2 - k2 * k2 * e2
             - q[FP_BETA2] * switch(kind, e2, width)
         )  # fmt: skip
-    u1, u2 = g_solve(l, gam, v, w1, w2)
+    u1, u2 = g_solve_sc(l, sgam, cgam, v, w1, w2)
     if not (math.isfinite(u1) and math.isfinite(u2)):
         u1 = u2 = 0.0
         acc[f, M_EV_NONFINITE] += 1.0

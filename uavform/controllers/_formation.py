@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 from uavform.controllers.base import Event
 from uavform.errors import InvalidValueError
-from uavform.kinematics import formation_rates, relative_polar
+from uavform.kinematics import formation_rates_sc, relative_polar
 from uavform.types import FormationSetpoint, Pose, VehicleState, require_finite, wrap_pi
 
 
@@ -102,13 +102,15 @@ class Measurement(NamedTuple):
     events: frozenset[Event]
 
 
-#: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ and the rates Ḟ = [l̇, η̇] of (4.9),
-#: as a plain tuple ``(l, η, γ, V_k, e1, e2, ė1, ė2, l̇, η̇, events)`` — what every Chapter 4
-#: law (C1, C2, C3) starts from (:func:`error_state`; a tuple, not a NamedTuple: it is built
-#: on every step)
+#: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ, the rates Ḟ = [l̇, η̇] of (4.9) and
+#: sin γ, cos γ, sin η, cos η, as a plain tuple ``(l, η, γ, V_k, e1, e2, ė1, ė2, l̇, η̇,
+#: events, sin γ, cos γ, sin η, cos η)`` — what every Chapter 4 law (C1, C2, C3) starts
+#: from (:func:`error_state`; a tuple, not a NamedTuple: it is built on every step; the
+#: four trigonometric values computed once for (4.9), S (4.13) and g⁻¹)
 ErrorState = tuple[
-    float, float, float, float, float, float, float, float, float, float, frozenset[Event]
-]
+    float, float, float, float, float, float, float, float, float, float, frozenset[Event],
+    float, float, float, float,
+]  # fmt: skip
 
 
 def measure(
@@ -117,7 +119,7 @@ def measure(
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    l, eta, gamma, v, e1, e2, *_, events = error_state(
+    l, eta, gamma, v, e1, e2, _, _, _, _, events, *_ = error_state(
         own, leader.north_m, leader.east_m, leader.heading_rad, sp, guards, 0.0, 0.0
     )
     return Measurement(l, eta, gamma, v, e1, e2, events)
@@ -154,10 +156,14 @@ def error_state(
             v = speed_guard if v >= 0.0 else -speed_guard
             ev.add(Event.SPEED_GUARD)
         events = frozenset(ev)
-    ldot, etadot = formation_rates(l, eta, gamma, v, leader_speed_mps, leader_turn_rate_rad_s)
+    sg, cg, se, ce = sin(gamma), cos(gamma), sin(eta), cos(eta)
+    ldot, etadot = formation_rates_sc(
+        l, sg, cg, se, ce, v, leader_speed_mps, leader_turn_rate_rad_s
+    )
     return (
         l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta),
         sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, ldot, etadot, events,
+        sg, cg, se, ce,
     )  # fmt: skip
 
 
@@ -175,8 +181,14 @@ def s_terms(
     s2 = 2 d l̇ / l² + (V̇_j sin η − V_j ω_j cos η) / l − ω̇_j: four trigonometric calls
     instead of seven and half the flops, without the printed form's cancellation of
     large terms (tests/core/test_derivations.py holds the two forms together)."""
-    sg, cg = sin(gamma), cos(gamma)
-    se, ce = sin(eta), cos(eta)
+    return s_terms_sc(l, sin(gamma), cos(gamma), sin(eta), cos(eta), v, vj, wj, vj_dot, wj_dot)
+
+
+def s_terms_sc(
+    l: float, sg: float, cg: float, se: float, ce: float,
+    v: float, vj: float, wj: float, vj_dot: float, wj_dot: float,
+) -> tuple[float, float]:  # fmt: skip
+    """:func:`s_terms` (4.13) of sin γ, cos γ, sin η, cos η (:func:`error_state`'s)."""
     d = v * sg - vj * se
     ldot = v * cg - vj * ce
     s1 = d * d / l - vj_dot * ce - vj * wj * se
@@ -192,13 +204,23 @@ def g_matrix(l: float, gamma: float, v: float) -> tuple[tuple[float, float], tup
 
 def g_solve(l: float, gamma: float, v: float, w1: float, w2: float) -> tuple[float, float]:
     """u = g⁻¹(·) w, using the closed-form inverse (det g = V_k / l)."""
-    sg, cg = sin(gamma), cos(gamma)
+    return g_solve_sc(l, sin(gamma), cos(gamma), v, w1, w2)
+
+
+def g_solve_sc(
+    l: float, sg: float, cg: float, v: float, w1: float, w2: float
+) -> tuple[float, float]:
+    """:func:`g_solve` of sin γ, cos γ (:func:`error_state`'s)."""
     return (-cg * w1 + l * sg * w2, (-sg * w1 - l * cg * w2) / v)
 
 
 def vk_squared_term(l: float, gamma: float) -> tuple[float, float]:
     """The coefficient of V_k² in (4.29)/(4.30): [sin²γ / l, 2 cos γ sin γ / l²]."""
-    sg, cg = sin(gamma), cos(gamma)
+    return vk_squared_term_sc(l, sin(gamma), cos(gamma))
+
+
+def vk_squared_term_sc(l: float, sg: float, cg: float) -> tuple[float, float]:
+    """:func:`vk_squared_term` of sin γ, cos γ (:func:`error_state`'s)."""
     return (sg * sg / l, 2.0 * cg * sg / (l * l))
 
 
@@ -224,8 +246,16 @@ def sliding_terms(
     are [sin γ η̇ V_k, (cos γ η̇ / l − sin γ l̇ / l²) V_k], [−sin η η̇ V_j + sin γ V_k ω_j,
     −(cos η η̇ / l − sin η l̇ / l²) V_j + cos γ V_k ω_j / l] and [cos η V̇_j,
     −sin η V̇_j / l + ω̇_j]; summed, with the 1/l and 1/l² of the second row taken out."""
-    sg, cg = sin(gamma), cos(gamma)
-    se, ce = sin(eta), cos(eta)
+    return sliding_terms_sc(
+        l, sin(gamma), cos(gamma), sin(eta), cos(eta), v, vj, wj, vj_dot, wj_dot, ldot, etadot
+    )
+
+
+def sliding_terms_sc(
+    l: float, sg: float, cg: float, se: float, ce: float, v: float, vj: float, wj: float,
+    vj_dot: float, wj_dot: float, ldot: float, etadot: float,
+) -> tuple[float, float]:  # fmt: skip
+    """:func:`sliding_terms` (4.21) of sin γ, cos γ, sin η, cos η (:func:`error_state`'s)."""
     t1 = sg * etadot * v - se * etadot * vj + sg * v * wj + ce * vj_dot
     row2 = cg * etadot * v - ce * etadot * vj + cg * v * wj - se * vj_dot
     t2 = (row2 + (se * vj - sg * v) * ldot / l) / l + wj_dot

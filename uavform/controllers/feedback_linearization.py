@@ -9,8 +9,8 @@ from uavform.controllers._formation import (
     Guards,
     check_gains,
     error_state,
-    g_solve,
-    s_terms,
+    g_solve_sc,
+    s_terms_sc,
 )
 from uavform.controllers.base import (
     ControllerStep,
@@ -63,14 +63,16 @@ class FeedbackLinearizationController(SettingsController):
     ) -> ControllerStep:
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, se, ce = error_state(
             own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
         )
-        s1, s2 = s_terms(l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2)
+        s1, s2 = s_terms_sc(
+            l, sg, cg, se, ce, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2
+        )
         w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
         w2 = -setpoint.bearing_accel_rad_s2 + s2 - st.k2 * ed2 - e2
         info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2}
-        return finish(g_solve(l, gam, v, w1, w2), events, info)
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info)
 
 
 def finish(

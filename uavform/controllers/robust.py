@@ -19,8 +19,8 @@ from uavform.controllers._formation import (
     Switching,
     check_gains,
     error_state,
-    g_solve,
-    vk_squared_term,
+    g_solve_sc,
+    vk_squared_term_sc,
 )
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
@@ -165,10 +165,10 @@ class RobustController(SettingsController):
             lead_e = track.east_m + track.vel_east_mps * lead_t
             lead_psi = track.heading_rad + track.turn_rate_rad_s * lead_t
         vj = track.speed_mps
-        l, _eta, gam, v, e1, e2, ed1, ed2, _, _, events = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, _, _ = error_state(
             own, lead_n, lead_e, lead_psi, setpoint, st.guards, vj, track.turn_rate_rad_s
         )
-        q1, q2 = vk_squared_term(l, gam)
+        q1, q2 = vk_squared_term_sc(l, sg, cg)
         k1, k2, sw = st.k1, st.k2, self._switch
         w1 = (
             -setpoint.range_accel_mps2
@@ -188,4 +188,4 @@ class RobustController(SettingsController):
             "e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2,
             "leader_speed_est_mps": vj, "leader_turn_rate_est_rad_s": track.turn_rate_rad_s,
         }  # fmt: skip
-        return finish(g_solve(l, gam, v, w1, w2), events, info, track)
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info, track)

@@ -12,8 +12,8 @@ from uavform.controllers._formation import (
     Switching,
     check_gains,
     error_state,
-    g_solve,
-    sliding_terms,
+    g_solve_sc,
+    sliding_terms_sc,
 )
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
 from uavform.controllers.feedback_linearization import finish
@@ -92,12 +92,13 @@ class SlidingModeController(SettingsController):
     ) -> ControllerStep:
         st = self.settings
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, eta, gam, v, e1, e2, ed1, ed2, ldot, etadot, events = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, ldot, etadot, events, sg, cg, se, ce = error_state(
             own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
         )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
-        t1, t2 = sliding_terms(
-            l, eta, gam, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2, ldot, etadot
+        t1, t2 = sliding_terms_sc(
+            l, sg, cg, se, ce, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2,
+            ldot, etadot,
         )  # fmt: skip
         k1, k2, phi = st.k1, st.k2, self._phi
         r1 = ed1 + k1 * e1
@@ -105,4 +106,4 @@ class SlidingModeController(SettingsController):
         w1 = -setpoint.range_accel_mps2 - t1 - k1 * ed1 - phi(r1)
         w2 = -setpoint.bearing_accel_rad_s2 - t2 - k2 * ed2 - phi(r2)
         info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2, "r1": r1, "r2": r2}
-        return finish(g_solve(l, gam, v, w1, w2), events, info)
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info)
