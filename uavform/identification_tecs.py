@@ -76,17 +76,11 @@ def fit_energy_mode(records: StepRecord | Sequence[StepRecord]) -> EnergyModeFit
     if not recs or any(r.channel is not Channel.SPEED for r in recs):
         raise InvalidValueError("records", len(recs), "one or more speed step records")
 
-    pre = [pre_step_samples(r) for r in recs]
+    def errors(p: np.ndarray) -> np.ndarray:
+        return np.concatenate([offset_response(p, r) - r.response for r in recs])
 
-    def errors(p: np.ndarray) -> list[np.ndarray]:
-        out = []
-        for r, n in zip(recs, pre, strict=True):
-            e = simulate_energy_mode(r.t_s, r.command, *p) - r.response
-            out.append(e - np.mean(e[:n]))  # the record's trim offset, before its step
-        return out
-
-    sol = least_squares(lambda p: np.concatenate(errors(p)), _START, bounds=(_LOWER, _UPPER))
-    e = np.concatenate(errors(sol.x))
+    sol = least_squares(errors, _START, bounds=(_LOWER, _UPPER))
+    e = errors(sol.x)
     up, down, tau, w, z, k = (float(x) for x in sol.x)
     rms, worst = float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(e)))
     return EnergyModeFit(up, down, tau, w, z, k, rms, worst, int(e.size))
