@@ -218,6 +218,10 @@ def test_a_unicycle_is_identified_without_an_altitude_channel():
     sc = config.load(config.resolve(ROVER), ROVER_SETS)
     spec = sc.vehicle("follower")
     assert spec.initial.speed_mps == 0.0 and cli_identify.trim_speed_mps(spec) == 2.5
+    # about what it drives now (an external rover: --trim current), unless at rest
+    assert [cli_identify.trim_speed_mps(spec, v) for v in (0.0, 3.1, 5.0)] == [2.5, 3.1, 2.5]
+    plane = wing()[1]
+    assert cli_identify.trim_speed_mps(plane) == 20.0 == plane.initial.speed_mps
     a_max = 2.0
     vehicle = BankLimited(make_vehicle(spec, sc.dt_s, sc.substeps), math.atan(a_max / GRAVITY_MPS2))
     trim = HoldCommand(2.5, 0.0, 0.0)

@@ -69,11 +69,12 @@ def _given(args: argparse.Namespace, names: tuple[str, ...]) -> list[str]:
     return [_opt(n, args) for n in names if getattr(args, n, None) is not None]
 
 
-def trim_speed_mps(spec: VehicleSpec) -> float:
-    """The speed the step test flies about: the vehicle's initial speed, or for a ground
-    vehicle that starts at rest (or outside its speed range) the middle of its forward
-    speed range (a rover that steers cannot turn at 0 m/s)."""
-    lim, v = spec.limits, spec.initial.speed_mps
+def trim_speed_mps(spec: VehicleSpec, speed_mps: float | None = None) -> float:
+    """The speed the step test flies about: ``speed_mps`` (default: the vehicle's initial
+    speed), or for a ground vehicle at rest (or outside its speed range) the middle of its
+    forward speed range (a rover that steers cannot turn at 0 m/s)."""
+    lim = spec.limits
+    v = spec.initial.speed_mps if speed_mps is None else speed_mps
     if spec.kind is VehicleKind.FIXED_WING or (
         lim.min_speed_mps < v < lim.max_speed_mps and v != 0.0
     ):
@@ -238,8 +239,9 @@ def _identify_mavlink(
             with session:
                 state = session.open()
                 names = config_names
-                if by_current:  # about what it flies now (0.1 m/s, 1 m)
-                    trim = HoldCommand(round(state.speed_mps, 1), 0.0, float(round(state.alt_m)))
+                if by_current:  # about what it flies now (0.1 m/s, 1 m); a rover at rest
+                    speed = trim_speed_mps(spec, round(state.speed_mps, 1))
+                    trim = HoldCommand(speed, 0.0, float(round(state.alt_m)))
                     names = {"trim.speed_mps": "--trim", "trim.alt_m": "--trim"}
                 plan = _check_plan(trim, spec, settings, names)
                 clock = session.engage(trim)
