@@ -185,7 +185,15 @@ def test_the_plan_starts_once_the_vehicle_has_settled_on_trim():
         spec.autopilot, DT,
     )  # fmt: skip
     vehicle = Recording(low)
-    trim, res = run(vehicle, spec, PlanSettings(hold_s=10.0, saturated_turn_s=0.0))
+    notes: list[str] = []
+    trim = HoldCommand(20.0, 0.0, 900.0)
+    res = identify_vehicle(
+        vehicle, DT, trim, spec.limits, PlanSettings(hold_s=10.0, saturated_turn_s=0.0),
+        LockstepIdentifyClock(vehicle), name="wing", source="model:holding",
+        created_utc=STAMP, note=notes.append,
+    )  # fmt: skip
+    assert notes[0] == "settling on trim first (20.0 m/s, 870 m, 0.00 rad/s now)"
+    assert len(notes) == 2 and notes[1].startswith("settled on trim after ")
     assert abs(res.samples.alt_m[0] - trim.alt_m) <= 2.0 and res.samples.t_s[0] == 0.0
     settle_s = vehicle.t_s - (res.samples.t_s[-1] + DT)  # flown before t = 0
     assert 5.0 < settle_s < 60.0  # a 30 m climb at ≤ 2 m/s, then into the 2 m band

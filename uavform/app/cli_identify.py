@@ -123,7 +123,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         result = identify_vehicle(
             vehicle, scenario.dt_s, trim, spec.limits, settings, LockstepIdentifyClock(vehicle),
             name=spec.id, source=source, progress=_segment_notes(progress, plan),
-            created_utc=_now_utc(),
+            note=progress.note, created_utc=_now_utc(),
         )  # fmt: skip
         progress.note(
             f"{result.plan.duration_s:.0f} s of flight in {time.perf_counter() - t0:.1f} s; "
@@ -255,7 +255,7 @@ def _identify_mavlink(
                 result = identify_vehicle(
                     session.vehicle, dt, trim, spec.limits, settings, clock,
                     name=spec.id, source=session.source, created_utc=_now_utc(),
-                    progress=_segment_notes(progress, plan), rows=rows,
+                    progress=_segment_notes(progress, plan), note=progress.note, rows=rows,
                 )  # fmt: skip
                 stats = clock.stats()
             progress.note(

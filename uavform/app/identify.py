@@ -248,6 +248,7 @@ def _fly(
     clock: IdentifyClock,
     progress: Callable[[int, PlanSegment], None] | None,
     rows: list[tuple[float, ...]] | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> list[tuple[float, ...]]:
     """Fly trim until the vehicle has settled on it (:meth:`PlanSettings.settled`: t = 0),
     then ``plan``; one row per period from t = 0 (SAMPLE_COLUMNS, segment index), appended
@@ -268,6 +269,11 @@ def _fly(
         if t0 is None:
             first = st.t_s if first is None else first
             if not settings.settled(st, trim):
+                if note is not None and st.t_s == first:
+                    note(
+                        f"settling on trim first ({st.speed_mps:.1f} m/s, {st.alt_m:.0f} m, "
+                        f"{st.turn_rate_rad_s:.2f} rad/s now)"
+                    )
                 if st.t_s - first > settings.settle_timeout_s:
                     raise IdentifyError(
                         f"the vehicle did not settle on its trim command ({trim.speed_mps:g} "
@@ -279,6 +285,8 @@ def _fly(
                 clock.tick()
                 continue
             t0 = st.t_s
+            if note is not None and t0 > first:
+                note(f"settled on trim after {t0 - first:.1f} s")
         t = st.t_s - t0
         if t >= plan.duration_s:
             return rows
@@ -320,11 +328,13 @@ def identify_vehicle(
     created_utc: str,
     progress: Callable[[int, PlanSegment], None] | None = None,
     rows: list[tuple[float, ...]] | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> IdentifyResult:
     """Step-test ``vehicle`` about ``trim`` (straight and level) within ``limits`` (a
     ground vehicle: ``plan_settings.altitude`` False, no altitude channel), one
     command per control period ``dt_s`` paced by ``clock``; fit (4.3) and the bank limit.
-    ``progress(i, segment)`` is called as each plan segment begins.  The vehicle is sent
+    ``progress(i, segment)`` is called as each plan segment begins, ``note(text)`` while
+    the vehicle settles on trim before the plan.  The vehicle is sent
     ``trim`` at the end and on any exception (KeyboardInterrupt included).  ``rows``: a
     list the samples are appended to as they are recorded (SAMPLE_COLUMNS, the segment's
     index last) — what a caller keeps of a test that stops (:meth:`Samples.of` them)."""
@@ -334,7 +344,7 @@ def identify_vehicle(
     if plan.steps.pre_s < 3 * dt_s:
         raise InvalidValueError("pre_s", plan.steps.pre_s, f">= 3 control periods ({3 * dt_s} s)")
     try:
-        rows = _fly(vehicle, plan, plan_settings, clock, progress, rows)
+        rows = _fly(vehicle, plan, plan_settings, clock, progress, rows, note)
     except LinkError as e:
         why = _restore(vehicle, trim)
         done = "the trim command was sent again" if why is None else f"trim not restored: {why}"
