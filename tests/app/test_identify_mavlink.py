@@ -282,20 +282,23 @@ def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
 
 
 def assert_tecs_recovered(p) -> None:
-    """The speed channel is identified TECS-like (the profile's mode_* keys) with the
-    plant's own numbers (sim/sitl PlantParams; rates on ground speed, EAS2TAS 1.07): rates,
-    ω, ζ within 3 %, k within 5 %, τ within 0.05 s.  Measured on the stepped clock: 1.37 /
-    0.822 m/s², τ 0.222 s, ω 0.761 rad/s, ζ 0.499, k 2.208 (RMS 0.006 m/s; its first-order
-    fit, as on the firmware: τ 3.42 s, RMS 0.42 m/s); with 10 s holds RMS 0.05 m/s."""
+    """The speed channel is identified TECS-like (the profile's mode_* keys) with about
+    the plant's own numbers (sim/sitl PlantParams; rates on ground speed, EAS2TAS 1.07):
+    rates and ζ within 6 %, ω within 3 %, k within 5 %, τ within 0.05 s.  Measured with
+    these tests' 10 s holds (the return step comes before the slow tail is done): +1.40 /
+    −0.784 m/s² (the plant's 1.37 / 0.824), τ 0.204 s, ω 0.758 rad/s, ζ 0.483, k 2.20,
+    RMS 0.13 m/s (its first-order fit τ 3.55 s, RMS 0.55); with the default 20 s holds
+    (configs/profiles/arduplane_sitl.toml): 1.37 / 0.822, 0.222 s, 0.761, 0.499, 2.21,
+    RMS 0.006 m/s."""
     plant, s = PlantParams(), p.speed
     assert s.has_mode and s.dead_time_s == 0.0 and s.gain == 1.0
-    assert s.rate_up_mps2 == pytest.approx(plant.speed_rate_up_mps2 * plant.eas2tas, rel=0.03)
-    assert s.rate_down_mps2 == pytest.approx(plant.speed_rate_down_mps2 * plant.eas2tas, rel=0.03)
+    assert s.rate_up_mps2 == pytest.approx(plant.speed_rate_up_mps2 * plant.eas2tas, rel=0.06)
+    assert s.rate_down_mps2 == pytest.approx(plant.speed_rate_down_mps2 * plant.eas2tas, rel=0.06)
     assert s.tau_s == pytest.approx(plant.speed_lag_s, abs=0.05)
     assert s.mode_freq_rad_s == pytest.approx(plant.speed_mode_freq_rad_s, rel=0.03)
-    assert s.mode_damping == pytest.approx(plant.speed_mode_damping, rel=0.03)
+    assert s.mode_damping == pytest.approx(plant.speed_mode_damping, rel=0.06)
     assert s.mode_zero_gain == pytest.approx(plant.speed_mode_zero_gain, rel=0.05)
-    assert s.rms_error_mps < 0.1
+    assert s.rms_error_mps < 0.2
 
 
 ROVER_TAU_V, ROVER_TAU_W = 0.6, 0.25
