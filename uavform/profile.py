@@ -72,6 +72,11 @@ def _check(obj: object, nonneg: tuple[str, ...] = (), limits: tuple[str, ...] = 
             raise InvalidValueError(name, v, _NO_LIMIT)
 
 
+#: the speed correction the rate-limited channel's equivalent lag is taken for
+#: (:meth:`SpeedModel.rate_lag_s`)
+LEAD_SPEED_STEP_MPS = 1.0
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SpeedModel:
     """The speed channel of (4.3): τ_v (0 = instant), dead time, gain, acceleration limits;
@@ -113,6 +118,13 @@ class SpeedModel:
     def has_mode(self) -> bool:
         """Whether this is the TECS-like channel (all three ``mode_*`` given)."""
         return None not in (self.mode_freq_rad_s, self.mode_damping, self.mode_zero_gain)
+
+    def rate_lag_s(self, step_mps: float = LEAD_SPEED_STEP_MPS) -> float:
+        """The lag a correction of ``step_mps`` takes on top of τ_v on this rate-limited
+        channel, ΔV / the slower rate (0 without rate limits): what the hold mapping's lead
+        (τ̂_v = τ_v + this) and ``uavform tune``'s speed channel take for it."""
+        rates = [r for r in (self.rate_up_mps2, self.rate_down_mps2) if r is not None]
+        return step_mps / min(rates) if rates else 0.0
 
     @classmethod
     def from_mode_fit(cls, fit: EnergyModeFit) -> SpeedModel:

@@ -12,6 +12,7 @@ from typing import Any
 from uavform.app.config_build import _convert, build
 from uavform.errors import ConfigError, InvalidValueError
 from uavform.hold import HoldMappingSettings
+from uavform.profile import LEAD_SPEED_STEP_MPS
 from uavform.scenario import InitialSpec, ScheduleSegment
 from uavform.types import VehicleKind
 
@@ -57,11 +58,6 @@ def _jsbsim_settings(
     return settings
 
 
-#: the speed correction whose duration on a rate-limited speed channel sets the mapping's
-#: equivalent speed lag when a profile drives it (docs/jsbsim.md)
-LEAD_SPEED_STEP_MPS = 1.0
-
-
 def _hold_settings(
     raw: Any, path: str, base_dir: Path | None, period_s: float
 ) -> HoldMappingSettings:
@@ -87,8 +83,7 @@ def _hold_settings(
     sp, tr = prof.speed, prof.turn_rate
     # a rate-limited speed channel answers a small correction ΔV in about ΔV / a on top of
     # its lag: the lead uses that equivalent lag for a correction of LEAD_SPEED_STEP_MPS
-    rates = [r for r in (sp.rate_up_mps2, sp.rate_down_mps2) if r is not None]
-    tau_v = sp.tau_s + (LEAD_SPEED_STEP_MPS / min(rates) if rates else 0.0)
+    tau_v = sp.tau_s + sp.rate_lag_s(LEAD_SPEED_STEP_MPS)
     base: dict[str, Any] = {
         "tau_speed_s": tau_v,
         "tau_turn_s": tr.tau_s,
