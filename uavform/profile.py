@@ -122,7 +122,7 @@ class SpeedModel:
     def rate_lag_s(self, step_mps: float = LEAD_SPEED_STEP_MPS) -> float:
         """The lag a correction of ``step_mps`` takes on top of τ_v on this rate-limited
         channel, ΔV / the slower rate (0 without rate limits): what the hold mapping's lead
-        (τ̂_v = τ_v + this) and ``uavform tune``'s speed channel take for it."""
+        takes for it when a profile drives the mapping (τ̂_v = τ_v + this)."""
         rates = [r for r in (self.rate_up_mps2, self.rate_down_mps2) if r is not None]
         return step_mps / min(rates) if rates else 0.0
 
