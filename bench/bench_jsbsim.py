@@ -2,16 +2,20 @@
 scripted leader; our autopilot's outer loops once per 0.05 s control period, its inner
 loops in JSBSim at the 100 Hz FDM rate).
 
-    .venv/bin/python bench/bench_jsbsim.py [N ...] [--repeat R]    # default 1 3 10, R = 3
+    .venv/bin/python bench/bench_jsbsim.py [N ...] [--repeat R] [--workers W[,W ...]]
+                                              # default 1 3 10, R = 3, W = 1 (in-process)
 
-Prints, for each N, simulated seconds per second of wall time and of process CPU time,
-the best of R runs (CPU time is the steadier figure on a loaded machine; compare builds
-by interleaving runs of both on the same machine)."""
+Prints, for each N and each W (``run(..., workers=W)``: the processes stepping the
+aircraft, ``auto`` = one per usable CPU), simulated seconds per second of wall time and of
+CPU time (this process's and its reaped workers'), the best of R runs; the W are
+interleaved run by run (CPU time is the steadier figure on a loaded machine, wall time the
+real-time factor; compare builds by interleaving runs of both on the same machine)."""
 
 from __future__ import annotations
 
 import copy
 import math
+import resource
 import sys
 import time
 
@@ -39,24 +43,42 @@ def scenario(n: int, duration_s: float = 60.0):
     return config.scenario_from_dict(data, CFG.parent)
 
 
+def _cpu_s() -> float:
+    """CPU time of this process and of its reaped children (the workers, once joined)."""
+    me, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _option(argv: list[str], name: str, default: str) -> tuple[str, list[str]]:
+    if name not in argv:
+        return default, argv
+    i = argv.index(name)
+    if i + 1 >= len(argv):
+        sys.exit(f"bench_jsbsim: {name} needs a value")
+    return argv[i + 1], argv[:i] + argv[i + 2 :]
+
+
 def main(argv: list[str]) -> None:
-    repeat = 3
-    if "--repeat" in argv:
-        i = argv.index("--repeat")
-        repeat = int(argv[i + 1])
-        argv = argv[:i] + argv[i + 2 :]
+    text, argv = _option(argv, "--repeat", "3")
+    repeat = int(text)
+    text, argv = _option(argv, "--workers", "1")
+    workers = [w if w == "auto" else int(w) for w in text.split(",")]
     for n in [int(a) for a in argv] or [1, 3, 10]:
-        wall = cpu = math.inf
+        wall = dict.fromkeys(workers, math.inf)
+        cpu = dict.fromkeys(workers, math.inf)
         for _ in range(repeat):
-            sc = scenario(n)
-            t0, c0 = time.perf_counter(), time.process_time()
-            run(sc)
-            wall = min(wall, time.perf_counter() - t0)
-            cpu = min(cpu, time.process_time() - c0)
+            for w in workers:  # interleaved: each W meets the machine's load alike
+                sc = scenario(n)
+                t0, c0 = time.perf_counter(), _cpu_s()
+                run(sc, workers=w)
+                wall[w] = min(wall[w], time.perf_counter() - t0)
+                cpu[w] = min(cpu[w], _cpu_s() - c0)
         ticks = sc.duration_s / sc.dt_s
-        print(f"{n:3d} aircraft: {sc.duration_s / wall:7.1f}x real time "
-              f"({wall / ticks * 1e3:.2f} ms per control tick), "
-              f"CPU {sc.duration_s / cpu:7.1f}x ({cpu / ticks * 1e3:.2f} ms)")  # fmt: skip
+        for w in workers:
+            t, c = wall[w], cpu[w]
+            print(f"{n:3d} aircraft, workers {w!s:>4}: "
+                  f"{sc.duration_s / t:7.1f}x real time ({t / ticks * 1e3:.2f} ms per control "
+                  f"tick), CPU {sc.duration_s / c:7.1f}x ({c / ticks * 1e3:.2f} ms)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -80,6 +80,20 @@ def fdm_steps(control_dt_s: float, min_rate_hz: float) -> int:
     return max(1, math.ceil(control_dt_s * min_rate_hz - 1e-9))
 
 
+def state_of(fields: tuple[float, ...]) -> VehicleState:
+    """The reported state of :meth:`JsbsimVehicle.state_fields`: the FDM's numbers checked
+    finite (the checks of the validating constructor, which names a bad one) without the
+    frozen class's field stores."""
+    if all_finite(*fields):
+        return VehicleState._trusted(*fields)
+    return VehicleState(*fields)
+
+
+def crashed_error(aircraft: str) -> InvalidValueError:
+    """What advancing an aircraft that has hit the ground raises."""
+    return InvalidValueError("vehicle", aircraft, "an aircraft that has not hit the ground")
+
+
 class JsbsimVehicle:
     """A trimmed JSBSim aircraft flown by :class:`HoldAutopilotLaw` (module doc).
 
@@ -138,6 +152,7 @@ class JsbsimVehicle:
         self._reported_rate = 0.0
         self._prev = (initial.speed_mps, 0.0)  # (V, ω) at the previous control instant
         self._state: VehicleState | None = None
+        self._fields: tuple[float, ...] | None = None
         self._crashed = False
         self._demands: Demands | None = None
         self._course0 = 0.0
@@ -168,6 +183,14 @@ class JsbsimVehicle:
     def latest_state(self) -> VehicleState:
         st = self._state
         if st is None:
+            st = self._state = state_of(self.state_fields())
+        return st
+
+    def state_fields(self) -> tuple[float, ...]:
+        """The reported state's ten fields now (``VehicleState``'s order), unchecked: what
+        :meth:`latest_state` is built from (a worker process sends them, sim.jsbsim.workers)."""
+        f = self._fields
+        if f is None:
             n, e, alt, vn, ve, vd = self.air.local(self._raw)
             v = math.hypot(vn, ve)
             w = self._reported_rate
@@ -175,15 +198,8 @@ class JsbsimVehicle:
             dt = self.dt_s
             vdot, wdot = ((v - v0) / dt, (w - w0) / dt) if self._k else (0.0, 0.0)
             psi = math.atan2(ve, vn)
-            t, climb = self.t_s, -vd
-            # the FDM's numbers are checked finite (the checks of the validating
-            # constructor, which names a bad one) without the frozen class's field stores
-            if all_finite(t, n, e, alt, psi, v, w, climb, vdot, wdot):
-                st = VehicleState._trusted(t, n, e, alt, psi, v, w, climb, vdot, wdot)
-            else:
-                st = VehicleState(t, n, e, alt, psi, v, w, climb, vdot, wdot)
-            self._state = st
-        return st
+            f = self._fields = (self.t_s, n, e, alt, psi, v, w, -vd, vdot, wdot)
+        return f
 
     # -- lockstep -----------------------------------------------------------------
     def advance(self) -> None:
@@ -204,9 +220,7 @@ class JsbsimVehicle:
         steps then run without the Python of the periods between them, which evicts
         JSBSim's code from the caches.)"""
         if self._crashed:
-            raise InvalidValueError(
-                "vehicle", self.settings.aircraft, "an aircraft that has not hit the ground"
-            )
+            raise crashed_error(self.settings.aircraft)
         st = self.latest_state()
         self._prev = (st.speed_mps, st.turn_rate_rad_s)
         raw = self._raw
@@ -216,6 +230,12 @@ class JsbsimVehicle:
         self._course0 = math.atan2(raw[2], raw[1])
         if self.air.inner_loops:
             self.air.demand(demands)
+
+    def check_flying(self) -> None:
+        """Raises ``InvalidValueError`` once the aircraft has hit the ground (its run ends
+        there: :meth:`begin_period` checks it first)."""
+        if self._crashed:
+            raise crashed_error(self.settings.aircraft)
 
     def run_period(self) -> None:
         """:meth:`advance`'s FDM steps (the inner loops at each: JSBSim's, or in Python)."""
@@ -240,7 +260,7 @@ class JsbsimVehicle:
         self._reported_rate = wrap_pi(math.atan2(raw[2], raw[1]) - self._course0) / self.dt_s
         self._k += 1
         self.t_s = self._t0_s + self._k * self.dt_s
-        self._state = None
+        self._state = self._fields = None
         if raw[7] <= 0.0:  # h_agl
             self._crashed = True
 

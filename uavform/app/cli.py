@@ -1,6 +1,7 @@
 """The ``uavform`` command line.
 
     uavform simulate CONFIG [--out DIR] [--set KEY=VALUE ...] [--no-plots] [--quiet]
+                            [--workers N|auto]
     uavform simulate CONFIG --via mavlink [--speedup X] [--realistic|--ideal] [--home L,L,A]
                                           [--clock realtime|stepped]
     uavform simulate --list
@@ -38,6 +39,7 @@ from uavform.app.cli_support import (
     EXIT_RUNTIME,
     Progress,
     parse_speedup,
+    parse_workers,
     run_keeping_log,
 )
 from uavform.app.cli_tune import add_tune_command, record_gains, tuned_overrides
@@ -62,7 +64,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise InvalidValueError("CONFIG", None, "a scenario file or bundled name (see --list)")
     tuned = tuned_overrides(args)  # --tuned: the tuned gains as --set overrides
     if args.via != "lockstep":
+        if args.workers is not None:
+            raise InvalidValueError("--workers", args.workers, "only with --via lockstep")
         return _simulate_via_mavlink(args, tuned)
+    workers = parse_workers(args.workers)
     for opt, given in (
         ("--speedup", args.speedup is not None),
         ("--home", args.home is not None),
@@ -72,15 +77,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     ):
         if given:
             raise InvalidValueError(opt, "set", "only with --via mavlink")
-    from uavform.app.runner import run
+    from uavform.app.runner import resolve_workers, run
 
     scenario = config.load(config.resolve(args.config), args.set or ())
     out = OutputDir(args.out if args.out is not None else Path("runs") / scenario.name)
     progress = Progress(f"simulate {scenario.name}", enabled=not args.quiet)
     t0 = time.perf_counter()
     ticks = round(scenario.duration_s / scenario.dt_s) + 1
+    processes = resolve_workers(workers, scenario)
     result = run_keeping_log(
-        scenario, out, args, progress, lambda rows, rec: run(scenario, progress, rows, rec),
+        scenario, out, args, progress,
+        lambda rows, rec: run(scenario, progress, rows, rec, workers=processes),
         log_rows(ticks, len(scenario.vehicles), scenario.dt_s, out),
     )  # fmt: skip
     wall = time.perf_counter() - t0
@@ -88,7 +95,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         record_gains(result, tuned), out, plots=not args.no_plots, note=progress.note
     )
     ratio = scenario.duration_s / wall if wall > 0 else float("inf")
-    progress.note(f"{result.steps} steps in {wall:.3f} s ({ratio:.0f}x real time)")
+    by = f", the JSBSim aircraft stepped by {processes} processes" if processes > 1 else ""
+    progress.note(f"{result.steps} steps in {wall:.3f} s ({ratio:.0f}x real time{by})")
     print(json.dumps({"out": str(out.path), **summary}, indent=2))
     return EXIT_OK
 
@@ -165,6 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--quiet", action="store_true", help="no progress output")
+    s.add_argument(
+        "--workers",
+        default=None,
+        metavar="N|auto",
+        help="processes stepping the JSBSim aircraft in lockstep, this one included "
+        "(default auto: one per CPU the load average leaves idle, at most one per "
+        "aircraft; 1: all in this process; the same results either way, docs/jsbsim.md)",
+    )
     s.add_argument(
         "--via",
         default="lockstep",

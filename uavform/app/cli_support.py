@@ -91,6 +91,19 @@ def run_keeping_log(
         raise
 
 
+def parse_workers(text: str | None) -> int | str:
+    """``--workers``: a count >= 1 or ``auto`` (the default)."""
+    if text is None or text == "auto":
+        return "auto"
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise InvalidValueError("--workers", text, "an integer >= 1 or auto")
+    return n
+
+
 def parse_speedup(text: str | None) -> float:
     try:
         return 1.0 if text is None else float(text)
@@ -104,5 +117,6 @@ __all__ = [
     "EXIT_RUNTIME",
     "Progress",
     "parse_speedup",
+    "parse_workers",
     "run_keeping_log",
 ]

@@ -10,7 +10,8 @@ advance every vehicle by δT (exact-in-the-linear-channels integration,
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +24,13 @@ from uavform.types import VehicleState
 
 if TYPE_CHECKING:
     from sim.jsbsim import JsbsimVehicle
+    from sim.jsbsim.workers import JsbsimWorker, RemoteJsbsimVehicle
+
+    Vehicle = SimVehicle | JsbsimVehicle | RemoteJsbsimVehicle
+
+#: ``run(..., workers=WORKERS_AUTO)``: as many processes as there are idle CPUs to run on
+#: and JSBSim aircraft to share (sim.jsbsim.workers.idle_cpus; this one included)
+WORKERS_AUTO = "auto"
 
 
 #: columns of airframe.csv (JSBSim vehicles): the airframe under the holding-mode autopilot
@@ -86,12 +94,16 @@ def make_vehicle(v: VehicleSpec, dt_s: float, substeps: int) -> SimVehicle | Jsb
 
 class LockstepClock:
     """The fleet loop's clock for in-process vehicles: every tick is run, and ends by
-    advancing every vehicle by δT (deterministic)."""
+    advancing every vehicle by δT (deterministic).  ``workers``: the worker processes
+    stepping the fleet's remote JSBSim aircraft (sim.jsbsim.workers): each is sent the
+    tick's commands once its aircraft all have theirs (or here, before this process
+    advances its own aircraft) and heard back after."""
 
     def __init__(
         self,
-        vehicles: dict[str, SimVehicle | JsbsimVehicle],
+        vehicles: dict[str, Vehicle],
         airframe: list[tuple[Any, ...]] | None = None,
+        workers: Sequence[JsbsimWorker] = (),
     ) -> None:
         self.vehicles = vehicles
         self._all = list(vehicles.values())
@@ -102,7 +114,17 @@ class LockstepClock:
         #: aircraft's FDM steps back to back, then their states; the same operations on each
         #: in its order, JsbsimVehicle.begin_period); the others by ``advance``
         self._phased = [v for v in self._all if hasattr(v, "begin_period")]
-        self._whole = [v for v in self._all if not hasattr(v, "begin_period")]
+        #: (a remote JSBSim aircraft is neither: its worker advances it)
+        self._whole = [
+            v
+            for v in self._all
+            if not hasattr(v, "begin_period") and not hasattr(v, "check_flying")
+        ]
+        self.workers = list(workers)
+        #: every JSBSim aircraft, in-process or remote, in the vehicles' order: a tick with
+        #: workers first checks that none has crashed (the error of the first that has, as
+        #: its begin_period raises in-process)
+        self._flying = [v for v in self._all if hasattr(v, "check_flying")]
 
     def begin(self, k: int) -> int:
         return k
@@ -119,6 +141,13 @@ class LockstepClock:
         if not last:
             for veh in self._whole:
                 veh.advance()
+            workers = self.workers
+            if workers:
+                for veh in self._flying:
+                    veh.check_flying()
+                for w in workers:
+                    if not w.posted:  # (posted as soon as its aircraft were all sent)
+                        w.post()
             phased = self._phased
             for veh in phased:
                 veh.begin_period()
@@ -126,6 +155,103 @@ class LockstepClock:
                 veh.run_period()
             for veh in phased:
                 veh.end_period()
+            for w in workers:
+                w.collect()
+
+
+def resolve_workers(workers: int | str, scenario: Scenario) -> int:
+    """The processes that step the scenario's JSBSim aircraft (this one included): 1 (all in
+    this process), an integer N (at most one per aircraft), or ``"auto"`` (one per CPU the
+    machine has left idle, :func:`sim.jsbsim.workers.idle_cpus`, at most one per aircraft:
+    lockstep processes sharing a busy CPU are slower than one); other values raise
+    ``InvalidValueError``."""
+    n = sum(v.model is AirframeModel.JSBSIM for v in scenario.vehicles)
+    if workers == WORKERS_AUTO:
+        if n < 2:
+            return 1
+        from sim.jsbsim.workers import fork_available, idle_cpus
+
+        return min(idle_cpus(), n) if fork_available() else 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InvalidValueError("workers", workers, f"an integer >= 1 or {WORKERS_AUTO!r}")
+    if workers > 1 and n > 1:
+        from sim.jsbsim.workers import fork_available
+
+        if not fork_available():
+            raise InvalidValueError("workers", workers, "1 (this platform cannot fork)")
+    return max(1, min(workers, n))
+
+
+@contextlib.contextmanager
+def lockstep_vehicles(
+    scenario: Scenario, processes: int = 1
+) -> Iterator[tuple[dict[str, Vehicle], list[JsbsimWorker]]]:
+    """The scenario's lockstep vehicles, by id, and the worker processes stepping some of
+    its JSBSim aircraft: with ``processes`` > 1 the aircraft, in the leader-before-follower
+    order, are shared out (sim.jsbsim.workers.partition): each worker builds and steps one
+    of the first shares, this process keeps the last.  The workers are ended on leaving,
+    however the block is left.  Construction errors are those of the in-process path: the
+    first vehicle's (in scenario order) that cannot be built."""
+    dt, substeps = scenario.dt_s, scenario.substeps
+    specs = list(scenario.vehicles)
+    jsb = [i for i, v in enumerate(specs) if v.model is AirframeModel.JSBSIM]
+    if processes <= 1 or len(jsb) < 2:
+        yield {v.id: make_vehicle(v, dt, substeps) for v in specs}, []
+        return
+    from sim.jsbsim.workers import (
+        JsbsimWorker,
+        RemoteJsbsimVehicle,
+        partition,
+        prepare_aircraft,
+    )
+    from uavform.types import HoldCommand
+
+    # the workers take the aircraft that come first in the leader-before-follower order
+    # (their commands are final first: they are stepped while the later agents run),
+    # this process the last share
+    rank = {vid: r for r, vid in enumerate(scenario.graph.topological_order())}
+    jsb.sort(key=lambda i: rank.get(specs[i].id, len(rank)))
+    shares = partition(len(jsb), processes)
+    periods = round(scenario.duration_s / dt)
+    remote: dict[int, RemoteJsbsimVehicle] = {}
+    workers: list[JsbsimWorker] = []
+    try:
+        prepare_aircraft([specs[i].jsbsim for i in jsb])
+        for share in shares[:-1]:
+            idx = sorted(jsb[j] for j in share)
+            proxies = []
+            for i in idx:
+                v = specs[i]
+                init = HoldCommand(v.initial.speed_mps, 0.0, v.initial.alt_m)
+                proxies.append(RemoteJsbsimVehicle(v.id, v.limits, v.jsbsim.aircraft, init))
+            remote.update(zip(idx, proxies, strict=True))
+            builders = [(i, _builder(specs[i], dt, substeps)) for i in idx]
+            workers.append(JsbsimWorker(builders, proxies, periods, [w.conn for w in workers]))
+        vehicles: dict[str, Vehicle] = {}
+        failures: list[tuple[int, BaseException]] = []
+        for i, v in enumerate(specs):
+            if i in remote:
+                vehicles[v.id] = remote[i]
+                continue
+            try:
+                vehicles[v.id] = make_vehicle(v, dt, substeps)
+            except Exception as e:
+                failures.append((i, e))
+                break
+        for w in workers:
+            failure = w.ready()
+            if failure is not None:
+                failures.append(failure)
+        if failures:
+            raise min(failures, key=lambda f: f[0])[1]
+        yield vehicles, workers
+    finally:
+        for w in workers:
+            w.close()
+
+
+def _builder(v: VehicleSpec, dt_s: float, substeps: int) -> Callable[[], JsbsimVehicle]:
+    return lambda: make_vehicle(v, dt_s, substeps)  # type: ignore[return-value]
 
 
 def run(
@@ -133,17 +259,30 @@ def run(
     progress: Callable[[float], None] | None = None,
     rows: list[tuple[Any, ...]] | None = None,
     record: FleetRun | None = None,
+    workers: int | str = 1,
 ) -> RunResult:
     """Run a scenario to its end; returns the log rows and per-follower summaries.  A
     caller that passes ``rows`` and ``record`` keeps what was logged if the run is cut
-    short (:meth:`RunResult.from_fleet`)."""
-    dt = scenario.dt_s
-    vehicles = {v.id: make_vehicle(v, dt, scenario.substeps) for v in scenario.vehicles}
+    short (:meth:`RunResult.from_fleet`).  ``workers``: the processes that step the JSBSim
+    aircraft (:func:`resolve_workers`; 1: all in this process) — the same results to the
+    bit either way."""
+    processes = resolve_workers(workers, scenario)
     rows = [] if rows is None else rows
     record = record if record is not None else FleetRun()
-    clock = LockstepClock(vehicles, record.airframe)
-    fleet = run_fleet(scenario, vehicles, clock, rows.append, progress, record)
+    with lockstep_vehicles(scenario, processes) as (vehicles, pool):
+        clock = LockstepClock(vehicles, record.airframe, pool)
+        fleet = run_fleet(scenario, vehicles, clock, rows.append, progress, record)
     return RunResult.from_fleet(scenario, rows, fleet, "complete")
 
 
-__all__ = ["AIRFRAME_COLUMNS", "LOG_COLUMNS", "LockstepClock", "RunResult", "make_vehicle", "run"]
+__all__ = [
+    "AIRFRAME_COLUMNS",
+    "LOG_COLUMNS",
+    "WORKERS_AUTO",
+    "LockstepClock",
+    "RunResult",
+    "lockstep_vehicles",
+    "make_vehicle",
+    "resolve_workers",
+    "run",
+]

@@ -1,0 +1,431 @@
+"""JSBSim aircraft stepped by worker processes, in lockstep with the fleet loop.
+
+JSBSim's ``FGFDMExec.run`` holds the GIL, so a fleet's aircraft cannot be stepped in
+parallel by threads; they can by processes.  :class:`JsbsimWorker` is one forked process
+owning some of the fleet's aircraft (:class:`~sim.jsbsim.vehicle.JsbsimVehicle`, built in
+the worker); the fleet loop sees each of them as a :class:`RemoteJsbsimVehicle`, the same
+:class:`~uavform.autopilot.HoldingAutopilot` port.  Every tick: as soon as the last of a
+worker's aircraft has been sent its command of the tick, :meth:`JsbsimWorker.post` sends
+the worker those commands (one message; the runner gives the workers the aircraft that
+come first in the leader-before-follower order, so a worker steps them while the fleet loop
+still runs the later followers' agents, and this process its own aircraft); at the end of
+the tick (:class:`~uavform.app.runner.LockstepClock`) :meth:`JsbsimWorker.collect`
+receives every remote aircraft's new state and airframe row (one message).  Until then the
+fleet loop sees the states of the tick.  A worker does to each of its aircraft exactly
+what the in-process path does (``send``, ``begin_period``, ``run_period``, ``end_period``;
+the aircraft are independent) and sends the doubles it computed, so a run's results are the
+same to the bit.
+
+Faults end the run cleanly: a worker that dies (or fails) raises :class:`WorkerError` in the
+fleet loop at the tick it was needed; Ctrl-C and SIGTERM are the parent's (a worker ignores
+SIGINT — a terminal sends it to the whole process group — and is ended by its parent);
+:meth:`JsbsimWorker.close` (the runner's ``finally``) closes the pipe, which ends the
+worker's loop, and reaps it, killing it if it has not ended within 2 s.  A worker also dies
+with its parent (``PR_SET_PDEATHSIG``) if the parent is killed outright.
+
+Workers are forked (after the parent's imports: no start-up cost, the aircraft built in
+parallel); the platform must offer ``fork`` (Linux does).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import multiprocessing
+import os
+import pickle
+import signal
+import struct
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
+from typing import Any
+
+from sim.jsbsim.fdm import _aircraft_root_with_autopilot, available_aircraft
+from sim.jsbsim.vehicle import JsbsimVehicle, crashed_error, state_of
+from uavform.autopilot import AutopilotMode
+from uavform.errors import InvalidValueError, UavformError
+from uavform.types import NO_SATURATION, HoldCommand, Saturation, VehicleLimits, VehicleState
+
+#: doubles a worker sends per aircraft and tick: the state's 10 fields
+#: (:meth:`JsbsimVehicle.state_fields`), the airframe row's 8 values
+#: (:meth:`JsbsimVehicle.airframe_sample`), crashed (0 or 1)
+REPLY_DOUBLES = 19
+#: doubles the parent sends per aircraft and tick: the command (speed, turn rate, altitude)
+COMMAND_DOUBLES = 3
+#: how long :meth:`JsbsimWorker.close` waits for a worker to end before killing it
+CLOSE_TIMEOUT_S = 2.0
+_FAILED = b"\x01"  # a reply that starts with it is a pickled failure (else 0)
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+class WorkerError(UavformError, RuntimeError):
+    """A worker process stepping some of the fleet's aircraft died or failed."""
+
+
+def fork_available() -> bool:
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def idle_cpus() -> int:
+    """CPUs to step aircraft on (``workers = "auto"``): the usable CPUs the last minute's
+    load average left idle, rounded, at least 1 (this process).  Processes in lockstep
+    gain only from a CPU of their own: sharing one with other work, each waits for the
+    other (on this 2-core machine, measured: 2 processes are ≈ 1.4× as fast as 1 with a
+    CPU idle and ≈ 0.8× with one taken, docs/jsbsim.md)."""
+    cpus = usable_cpus()
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return 1
+    return max(1, min(cpus, int(cpus - load + 0.5)))
+
+
+def partition(n: int, processes: int) -> list[range]:
+    """``n`` aircraft (in order) in ``processes`` contiguous shares (at most one per
+    aircraft), as equal as can be, the larger ones first."""
+    if processes < 1:
+        raise InvalidValueError("processes", processes, ">= 1")
+    processes = min(processes, max(1, n))
+    size, extra = divmod(n, processes)
+    shares, start = [], 0
+    for p in range(processes):
+        stop = start + size + (p < extra)
+        shares.append(range(start, stop))
+        start = stop
+    return shares
+
+
+def prepare_aircraft(settings: Sequence[Any]) -> None:
+    """Make this process's private aircraft copies (inner loops in JSBSim) before forking:
+    the workers inherit and share them, and the parent removes them at its exit (a worker's
+    own copy would outlive it — a worker ends without ``atexit``)."""
+    for s in settings:
+        if s.inner_loops == "jsbsim" and s.aircraft in available_aircraft():
+            _aircraft_root_with_autopilot(s.aircraft)
+
+
+class RemoteJsbsimVehicle:
+    """A :class:`JsbsimVehicle` stepped by a :class:`JsbsimWorker`, as the fleet loop sees
+    it: the commands are clipped here (the saturation is the loop's), the state and the
+    airframe row are the worker's numbers of the last tick, built as the in-process vehicle
+    builds them (:func:`~sim.jsbsim.vehicle.state_of`)."""
+
+    def __init__(
+        self, vid: str, limits: VehicleLimits, aircraft: str, initial_command: HoldCommand
+    ) -> None:
+        #: the worker stepping it (:class:`JsbsimWorker` sets it)
+        self.worker: JsbsimWorker | None = None
+        self.vid = vid
+        self.limits = limits
+        self.aircraft = aircraft
+        self._cmd = initial_command
+        self.last_saturation = NO_SATURATION
+        self._fields: tuple[float, ...] = ()
+        self._airframe: tuple[float, ...] = ()
+        self._state: VehicleState | None = None
+        self._crashed = False
+
+    def _load(self, values: tuple[float, ...], i: int) -> None:
+        self._fields = values[i : i + 10]
+        self._airframe = values[i + 10 : i + 18]
+        self._crashed = values[i + 18] != 0.0
+        self._state = None
+
+    # -- HoldingAutopilot -----------------------------------------------------------
+    @property
+    def mode(self) -> AutopilotMode:
+        return AutopilotMode.FAILSAFE if self._crashed else AutopilotMode.HOLD
+
+    @property
+    def link_alive(self) -> bool:
+        return True
+
+    def send(self, cmd: HoldCommand) -> Saturation:
+        """The tick's command (one a tick: the worker's aircraft are sent theirs as soon as
+        the last of them has one)."""
+        clipped, sat = self.limits.clamp(cmd)
+        w = self.worker
+        if w is not None:
+            if w._posted:
+                raise WorkerError(
+                    f"vehicle {self.vid}: a second command in one tick (its worker has "
+                    "already been sent the tick's)"
+                )
+            self._cmd = clipped
+            w._unsent -= 1
+            if not w._unsent:
+                w._all_sent()
+        else:
+            self._cmd = clipped
+        self.last_saturation = sat
+        return sat
+
+    @property
+    def command(self) -> HoldCommand:
+        return self._cmd
+
+    def reference_state(self) -> VehicleState:
+        return self.latest_state()
+
+    def latest_state(self) -> VehicleState:
+        st = self._state
+        if st is None:
+            st = self._state = state_of(self._fields)
+        return st
+
+    # -- lockstep -----------------------------------------------------------------
+    def check_flying(self) -> None:
+        if self._crashed:
+            raise crashed_error(self.aircraft)
+
+    def airframe_sample(self) -> tuple[float, ...]:
+        return self._airframe
+
+    def airframe_row(self, vid: str = "") -> tuple[float | str, ...]:
+        return (self._fields[0], vid, *self._airframe)
+
+
+#: (index in the scenario, builder) of each aircraft a worker owns
+Builder = tuple[int, Callable[[], JsbsimVehicle]]
+
+
+class JsbsimWorker:
+    """One worker process: builds its aircraft (``builders``), then advances them one
+    control period per :meth:`post`, answering each with their new states
+    (:meth:`collect`).  ``vehicles``: the fleet loop's side of each, in the same order.
+    ``periods``: the control periods of the run (the last tick advances nothing: no
+    aircraft is posted more often).  ``inherited``: the parent's ends of the other workers'
+    pipes, closed in the child (so that each worker sees its own pipe close when the
+    parent goes)."""
+
+    def __init__(
+        self,
+        builders: Sequence[Builder],
+        vehicles: Sequence[RemoteJsbsimVehicle],
+        periods: int,
+        inherited: Sequence[Connection] = (),
+    ) -> None:
+        if len(builders) != len(vehicles) or not vehicles:
+            raise InvalidValueError("vehicles", len(vehicles), f"{len(builders)} (>= 1)")
+        self.vehicles = list(vehicles)
+        self.indices = [i for i, _ in builders]
+        for veh in self.vehicles:
+            veh.worker = self
+        n = len(vehicles)
+        #: periods still to post; whether this tick's is posted; its vehicles not yet sent
+        #: their command of the tick
+        self._periods = periods
+        self._posted = False
+        self._unsent = n
+        self._commands = struct.Struct(f"<{COMMAND_DOUBLES * n}d")
+        self._reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d")
+        ctx = multiprocessing.get_context("fork")
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(
+            target=_serve,
+            args=(child, list(builders), [*inherited, self.conn], os.getpid()),
+            name="uavform-jsbsim-" + ",".join(v.vid for v in vehicles),
+            daemon=True,
+        )
+        # a signal between the fork and the child's handlers would hit the child as the
+        # parent's (KeyboardInterrupt): blocked across the fork, pending in the parent
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            self.process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            child.close()
+        self._send = self.conn.send_bytes
+        self._recv = self.conn.recv_bytes
+        self.pid = self.process.pid
+
+    def ready(self) -> tuple[int, BaseException] | None:
+        """Wait for the aircraft to be built; their initial states, or the first one's
+        failure (its scenario index, the error its construction raised)."""
+        data = self._receive()
+        if data[:1] == _FAILED:
+            return self._failure(data)
+        self._load(data)
+        return None
+
+    @property
+    def posted(self) -> bool:
+        """Whether the tick's commands have gone (:meth:`post`) and not been answered."""
+        return self._posted
+
+    def _all_sent(self) -> None:
+        """Every aircraft of the worker has its command of the tick: post it now, unless it
+        is the run's last tick or one of them has crashed (the tick's end raises)."""
+        if self._periods > 0 and not any(v._crashed for v in self.vehicles):
+            self.post()
+
+    def post(self) -> None:
+        """Send the tick's commands: the worker advances its aircraft one control period."""
+        if self._posted:
+            raise WorkerError(f"{self._who()}: posted twice in one tick")
+        self._posted = True
+        self._periods -= 1
+        values: list[float] = []
+        for veh in self.vehicles:
+            c = veh._cmd
+            values += (c.speed_mps, c.turn_rate_rad_s, c.alt_m)
+        try:
+            self._send(self._commands.pack(*values))
+        except OSError:
+            raise self._lost() from None
+
+    def collect(self) -> None:
+        """Receive the aircraft's new states and airframe rows (after :meth:`post`)."""
+        data = self._receive()
+        if data[:1] == _FAILED:
+            raise self._failure(data)[1]
+        self._load(data)
+        self._posted = False
+        self._unsent = len(self.vehicles)
+
+    def close(self) -> None:
+        """End the worker (its pipe closed: it leaves its loop) and reap it; killed if it
+        has not ended within :data:`CLOSE_TIMEOUT_S`."""
+        with contextlib.suppress(OSError):
+            self.conn.close()
+        p = self.process
+        if p.pid is None:
+            return
+        p.join(CLOSE_TIMEOUT_S)
+        if p.exitcode is None:
+            p.kill()
+            p.join()
+        p.close()
+
+    # -- internals ------------------------------------------------------------------
+    def _receive(self) -> bytes:
+        try:
+            return self._recv()
+        except (EOFError, OSError):
+            raise self._lost() from None
+
+    def _failure(self, data: bytes) -> tuple[int, BaseException]:
+        """A failure the worker sent (:func:`_describe`): an ``InvalidValueError`` as it
+        was raised there, anything else as a :class:`WorkerError` naming it."""
+        index, cls, field, value, allowed = pickle.loads(data[1:])
+        if cls is None:
+            return index, WorkerError(f"{self._who()} failed: {field}")
+        return index, cls(field, value, allowed)
+
+    def _load(self, data: bytes) -> None:
+        values = self._reply.unpack(data)
+        i = 1
+        for veh in self.vehicles:
+            veh._load(values, i)
+            i += REPLY_DOUBLES
+
+    def _who(self) -> str:
+        return f"JSBSim worker process {self.pid} ({', '.join(v.vid for v in self.vehicles)})"
+
+    def _lost(self) -> WorkerError:
+        p = self.process
+        p.join(CLOSE_TIMEOUT_S)
+        code = p.exitcode
+        how = (
+            "still running"
+            if code is None
+            else f"killed by signal {-code}"
+            if code < 0
+            else f"exit code {code}"
+        )
+        return WorkerError(f"{self._who()} ended during the run ({how})")
+
+
+def _describe(index: int, e: BaseException) -> bytes:
+    """A construction failure, as :meth:`JsbsimWorker.ready` rebuilds it."""
+    if isinstance(e, InvalidValueError):
+        with contextlib.suppress(Exception):
+            return pickle.dumps((index, type(e), e.field, e.value, e.allowed))
+        return pickle.dumps((index, type(e), e.field, repr(e.value), e.allowed))
+    return pickle.dumps((index, None, f"{type(e).__name__}: {e}", None, None))
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+
+
+def _serve(
+    conn: Connection, builders: list[Builder], inherited: list[Connection], parent_pid: int
+) -> None:
+    """The worker process: build the aircraft, then one control period per message."""
+    for c in inherited:
+        c.close()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+    _die_with_parent(parent_pid)
+    with contextlib.suppress(EOFError, OSError):  # the parent has gone: nothing to report
+        _loop(conn, builders)
+
+
+def _loop(conn: Connection, builders: list[Builder]) -> None:
+    send, recv = conn.send_bytes, conn.recv_bytes
+    vehicles: list[JsbsimVehicle] = []
+    for index, build in builders:
+        try:
+            vehicles.append(build())
+        except Exception as e:
+            send(_FAILED + _describe(index, e))
+            return
+    n = len(vehicles)
+    commands = struct.Struct(f"<{COMMAND_DOUBLES * n}d")
+    reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d").pack
+    trusted = HoldCommand._trusted
+
+    def states() -> bytes:
+        values: list[float] = [0]
+        for veh in vehicles:
+            values += veh.state_fields()
+            values += veh.airframe_sample()
+            values.append(1.0 if veh._crashed else 0.0)
+        return reply(*values)
+
+    send(states())
+    while True:
+        data = recv()  # EOFError when the parent closes the pipe: the run is over
+        try:
+            c = commands.unpack(data)
+            for i, veh in enumerate(vehicles):
+                j = COMMAND_DOUBLES * i
+                veh.send(trusted(c[j], c[j + 1], c[j + 2]))
+            for veh in vehicles:
+                veh.begin_period()
+            for veh in vehicles:
+                veh.run_period()
+            for veh in vehicles:
+                veh.end_period()
+            out = states()
+        except Exception as e:
+            send(_FAILED + _describe(-1, e))
+            return
+        send(out)
+
+
+__all__ = [
+    "COMMAND_DOUBLES",
+    "REPLY_DOUBLES",
+    "JsbsimWorker",
+    "RemoteJsbsimVehicle",
+    "WorkerError",
+    "fork_available",
+    "idle_cpus",
+    "partition",
+    "prepare_aircraft",
+    "usable_cpus",
+]
