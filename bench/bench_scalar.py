@@ -1,6 +1,8 @@
 """Benchmark of the scalar reference path, piece by piece (rerunnable; issue 11 item 4).
 
     python bench/bench_scalar.py [--n N] [--repeats K] [--runs R]
+    python bench/bench_scalar.py --controllers            # C1-C3 only (a few seconds)
+    python bench/bench_scalar.py --compare TREE [--rounds M]
 
 Prints the median time per call of C1, C2, C3 ``step()`` on a realistic state (C3 with a
 fresh leader pose each call, as it runs), of the hold
@@ -9,6 +11,11 @@ advance + state, and the wall time and real-time factor of one lockstep run of t
 §4.4.2 (``ch4_c2_turns``: 200 s at 100 Hz, 2 vehicles).  Each per-call figure is the
 median over ``--repeats`` batches of ``--n`` calls (``time.perf_counter_ns``), with the best
 batch in brackets (what a loaded machine lets through).
+
+``--compare TREE`` times C1-C3 of another copy of the package against this one, in
+alternating fresh processes (``PYTHONPATH=TREE``; e.g. ``git archive REV uavform | tar -x -C
+TREE``), ``--rounds`` each: on a loaded machine only interleaved figures compare; it prints
+each tree's best and median per-round median.
 """
 
 from __future__ import annotations
@@ -16,10 +23,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
+import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from sim.vehicle import InitialState, SimVehicle
 from uavform.app import config
@@ -146,12 +158,48 @@ def bench_run(runs: int) -> tuple[int, float, float, float]:
     return result.steps, scenario.duration_s, statistics.median(walls), min(walls)
 
 
+def compare(tree: str, rounds: int, n: int, repeats: int) -> None:
+    """C1-C3 ``step()`` of ``tree``'s package against this one's, interleaved (module doc)."""
+    here = str(Path(__file__).resolve().parents[1])
+    trees = [("this tree", here), (tree, str(Path(tree).resolve()))]
+    medians: dict[str, dict[str, list[float]]] = {name: {} for name, _ in trees}
+    for k in range(rounds):
+        for name, path in trees if k % 2 == 0 else trees[::-1]:
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([path, here]))
+            cmd = [sys.executable, __file__, "--controllers", "--json", f"--n={n}",
+                   f"--repeats={repeats}"]  # fmt: skip
+            out = subprocess.run(cmd, env=env, cwd=path, capture_output=True, text=True,
+                                 check=True).stdout  # fmt: skip
+            for ctrl, (median, _) in json.loads(out).items():
+                medians[name].setdefault(ctrl, []).append(median)
+    for name, figures in medians.items():
+        print(name)
+        for ctrl, ms in figures.items():
+            print(f"  {ctrl:10s} best median {min(ms) / 1000:5.2f} us, median of "
+                  f"{len(ms)} medians {statistics.median(ms) / 1000:5.2f} us")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="calls per batch")
     ap.add_argument("--repeats", type=int, default=7, help="batches per figure")
     ap.add_argument("--runs", type=int, default=5, help="§4.4.2 runs (median wall time)")
+    ap.add_argument("--controllers", action="store_true", help="C1-C3 step() only")
+    ap.add_argument("--json", action="store_true", help="--controllers as JSON (for --compare)")
+    ap.add_argument("--compare", metavar="TREE", help="C1-C3 of TREE's package vs this one")
+    ap.add_argument("--rounds", type=int, default=6, help="--compare: processes per tree")
     args = ap.parse_args()
+    if args.compare:
+        compare(args.compare, args.rounds, args.n, args.repeats)
+        return
+    if args.controllers:
+        figures = bench_controllers(args.n, args.repeats)
+        if args.json:
+            print(json.dumps(figures))
+            return
+        for name, (median, best) in figures.items():
+            print(f"{name:34s} median {median / 1000:6.2f} us  [best {best / 1000:6.2f}]")
+        return
     figures: dict[str, tuple[float, float]] = {}
     for bench in (bench_controllers, bench_hold, bench_agent, bench_vehicle):
         figures.update(bench(args.n, args.repeats))

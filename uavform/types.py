@@ -24,13 +24,23 @@ TWO_PI = 2.0 * math.pi
 
 
 def fill_class(cls: type) -> type:
-    """A plain class with exactly the slots of the frozen slots dataclass ``cls``: a
-    :func:`trusted_constructor` fills one with ordinary attribute stores and then makes it a
-    ``cls`` (``obj.__class__ = cls``; Python checks the two layouts are the same)."""
+    """A twin of the frozen slots dataclass ``cls`` that takes ordinary attribute stores: a
+    :func:`trusted_constructor` fills one and then makes it a ``cls`` (``obj.__class__ =
+    cls``).  The twin is a subclass adding no slots, with ``object``'s ``__init__``,
+    ``__setattr__`` and ``__delattr__`` back (so its stores are the slot descriptors' plain
+    ones): Python then sees the two layouts are the same without comparing slot lists,
+    which makes the ``__class__`` assignment cheaper than from an unrelated class with the
+    same slots (issue 11)."""
     slots = tuple(getattr(cls, "__slots__", ()))
     if slots != tuple(f.name for f in fields(cls)):
         raise TypeError(f"{cls.__name__}: slots {slots} are not its fields (slots=True)")
-    return type(f"_{cls.__name__}Fill", (), {"__slots__": slots})
+    plain = {
+        "__slots__": (),
+        "__init__": object.__init__,
+        "__setattr__": object.__setattr__,
+        "__delattr__": object.__delattr__,
+    }
+    return type(f"_{cls.__name__}Fill", (cls,), plain)
 
 
 def trusted_constructor(cls: type) -> Callable[..., Any]:

@@ -151,8 +151,15 @@ def test_fill_class_refuses_a_class_whose_slots_are_not_its_fields():
 
     with pytest.raises(TypeError, match="slots"):
         fill_class(NoSlots)
-    twin = fill_class(Pose)
-    assert twin.__slots__ == tuple(f.name for f in dataclasses.fields(Pose))
+    twin = fill_class(Pose)  # a subclass adding no slots, taking plain stores
+    assert issubclass(twin, Pose) and twin.__slots__ == ()
+    o = twin()
+    for f, value in zip(dataclasses.fields(Pose), (1.0, 2.0, 3.0, 4.0, 0.5), strict=True):
+        setattr(o, f.name, value)
+    o.__class__ = Pose
+    assert type(o) is Pose and o == Pose(1.0, 2.0, 3.0, 4.0, 0.5)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.t_s = 0.0  # type: ignore[misc]
     with pytest.raises(TypeError, match="slots"):
         trusted_constructor(NoSlots)
 

@@ -17,16 +17,17 @@ per-call overhead would dominate).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from math import atan, cos, sin
-from typing import NamedTuple
+from math import atan, cos, fmod, pi, sin
+from typing import Any, NamedTuple
 
 from uavform.controllers.base import Event
 from uavform.errors import InvalidValueError
 from uavform.kinematics import formation_rates_sc, relative_polar
-from uavform.types import FormationSetpoint, Pose, VehicleState, require_finite, wrap_pi
+from uavform.types import TWO_PI, FormationSetpoint, Pose, VehicleState, require_finite
 
 
 class Switching(Enum):
@@ -37,33 +38,50 @@ class Switching(Enum):
     SATURATION = "saturation"  # clip(x / width, -1, 1): a boundary layer of half-width ``width``
 
     def function(self, width: float) -> Callable[[float], float]:
-        """s(·) of this kind at ``width`` as a one-argument function: what C2 and C3 bind
-        once at construction (a closure call costs a third of ``apply``'s method call,
-        member test and width lookup, on every step; issue 11)."""
-        # the members through module names: ``Switching.ARCTAN`` is a slow class lookup
-        if self is _ARCTAN:
+        """s(·) of this kind at ``width`` as a one-argument function (:meth:`closure`)."""
+        return self.closure(width, "x", "S(x)")
 
-            def s(x: float) -> float:
-                return atan(x / width)
+    def closure(
+        self, width: float, params: str, expr: str, **constants: float
+    ) -> Callable[..., Any]:
+        """``def f(params): return expr`` with each ``S(name)`` in ``expr`` written out as
+        this kind's s(name) at ``width`` (:data:`_S_SOURCE`, the one definition of each
+        kind) and ``constants`` bound: what C2 and C3 build once at construction for the
+        terms of their law that apply s(·) to a 2-vector — φ(r) of (4.22)-(4.24), β1 s(e)
+        of (4.30) — so that a step makes one call for them instead of one per component
+        and one more per s (issue 11).  ``expr`` comes from the controllers' source, never
+        from data.
 
-        elif self is _SATURATION:
-
-            def s(x: float) -> float:
-                return min(max(x / width, -1.0), 1.0)
-
-        else:
-
-            def s(x: float) -> float:
-                return (x > 0.0) - (x < 0.0)
-
-        return s
+        A constant (or ``width``) equal to 1 is folded where ``expr`` multiplies by it
+        (``k * x``) or s divides by it (``x / width``): x·1 and x/1 are x exactly in IEEE
+        arithmetic, so the closure returns the same numbers with fewer operations (the
+        defaults c = a = 1, width 1 of §4.4)."""
+        form = _S_SOURCE[self.value]
+        body = _S_CALL.sub(lambda m: "(" + form.format(x=m.group(1)) + ")", expr)
+        for name, value in {"width": width, **constants}.items():
+            if value == 1.0:
+                body = re.sub(rf"\b{name} \* ", "", body)
+                body = re.sub(rf" / {name}\b", "", body)
+        ns: dict[str, Any] = {"atan": atan, "width": width, **constants}
+        exec(f"def f({params}):\n    return {body}\n", ns)  # our own source (see above)
+        fn = ns["f"]
+        fn.__qualname__ = fn.__name__ = f"{self.value}_closure"
+        fn.__doc__ = f"{expr} with s = {form.format(x='x')}, width = {width!r}, {constants!r}"
+        return fn
 
     def apply(self, x: float, width: float) -> float:
         """s(x) at ``width`` (:meth:`function`)."""
         return self.function(width)(x)
 
 
-_ARCTAN, _SATURATION = Switching.ARCTAN, Switching.SATURATION
+#: s(x) of each :class:`Switching` kind at ``width``, as the Python expression every
+#: closure of :meth:`Switching.closure` writes out (``sign``: ``(x > 0) - (x < 0)``, 0 at 0)
+_S_SOURCE = {
+    "arctan": "atan({x} / width)",
+    "saturation": "min(max({x} / width, -1.0), 1.0)",
+    "sign": "({x} > 0.0) - ({x} < 0.0)",
+}
+_S_CALL = re.compile(r"\bS\((\w+)\)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,8 +178,13 @@ def error_state(
     ldot, etadot = formation_rates_sc(
         l, sg, cg, se, ce, v, leader_speed_mps, leader_turn_rate_rad_s
     )
+    # e2 = wrap_pi(η^d − η), the wrap written out (its arithmetic exactly, as relative_polar
+    # writes out its two: a call less on every step of C1-C3)
+    e2 = fmod(sp.bearing_rad - eta + pi, TWO_PI)
+    if e2 <= 0.0:
+        e2 += TWO_PI
     return (
-        l, eta, gamma, v, sp.range_m - l_true, wrap_pi(sp.bearing_rad - eta),
+        l, eta, gamma, v, sp.range_m - l_true, e2 - pi,
         sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, ldot, etadot, events,
         sg, cg, se, ce,
     )  # fmt: skip

@@ -19,7 +19,7 @@ What a controller sees of its leader is fixed by ``leader_input``: C1 and C2 rea
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, ClassVar, Protocol, runtime_checkable
@@ -89,14 +89,60 @@ class Event(Enum):
     TERMINAL_MODE = "terminal_mode"  # dual-mode MPC: terminal controller active
 
 
+class StepInfo(Mapping[str, float]):
+    """The diagnostics of one C1-C3 step as a read-only mapping: the class holds the names
+    (:meth:`named`), an instance the step's values in that order, and no dict is built
+    unless someone asks for one (``dict(info)``) — a step pays for a tuple and a small
+    object instead of a dict (issue 11).  Reads, iterates, compares and prints as the dict
+    of the same items would (equal to it, too)."""
+
+    __slots__ = ("_values",)
+    _names: ClassVar[tuple[str, ...]] = ()
+    _index: ClassVar[dict[str, int]] = {}
+
+    @classmethod
+    def named(cls, *names: str) -> type[StepInfo]:
+        """The StepInfo type of these names (an instance ``i``: ``i._values = (...)``, the
+        values in the same order: what :func:`~uavform.controllers.feedback_linearization.
+        finish` does)."""
+        index = {n: i for i, n in enumerate(names)}
+        if len(index) != len(names):
+            raise ValueError(f"repeated names: {names}")
+        ns = {"__slots__": (), "_names": names, "_index": index}
+        return type(f"StepInfo[{', '.join(names)}]", (cls,), ns)
+
+    def __getitem__(self, key: str) -> float:
+        return self._values[self._index[key]]  # type: ignore[no-any-return]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._index
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, StepInfo) and other._names == self._names:
+            return self._values == other._values  # type: ignore[no-any-return]
+        return Mapping.__eq__(self, other)
+
+    __hash__ = None  # type: ignore[assignment]  # as a dict's
+
+    def __repr__(self) -> str:
+        return repr(dict(zip(self._names, self._values, strict=True)))
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerStep:
-    """The result of one ``step``: output, next memory, events and free-form diagnostics."""
+    """The result of one ``step``: output, next memory, events and free-form diagnostics
+    (``info``: a dict, or for C1-C3 a :class:`StepInfo`)."""
 
     output: ExtendedInput | VelocityInput
     memory: Any = None
     events: frozenset[Event] = frozenset()
-    info: dict[str, float] = field(default_factory=dict)
+    info: Mapping[str, float] = field(default_factory=dict)
     #: predicted input sequence u(k+1..k+H) as (v, ω) pairs, published to followers
     #: (dual-mode MPC, §5.3 step 2(d)); empty for controllers that do not predict.
     plan: tuple[tuple[float, float], ...] = ()

@@ -18,6 +18,7 @@ from uavform.controllers.base import (
     ExtendedInput,
     OutputKind,
     SettingsController,
+    StepInfo,
     _ExtendedFill,
     _StepFill,
 )
@@ -53,6 +54,11 @@ class FeedbackLinearizationController(SettingsController):
     settings_type = FeedbackLinearizationSettings
     settings: FeedbackLinearizationSettings
 
+    def __init__(self, settings: FeedbackLinearizationSettings | None = None) -> None:
+        super().__init__(settings)
+        st = self.settings  # frozen: what a step reads of it, bound once
+        self._law = (st.guards, st.k1, st.k2)
+
     def step(
         self,
         t_s: float,
@@ -61,34 +67,39 @@ class FeedbackLinearizationController(SettingsController):
         setpoint: FormationSetpoint,
         memory: None = None,
     ) -> ControllerStep:
-        st = self.settings
+        guards, k1, k2 = self._law
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
         l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, se, ce = error_state(
-            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
+            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, guards, vj, wj
         )
         s1, s2 = s_terms_sc(
             l, sg, cg, se, ce, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2
         )
-        w1 = -setpoint.range_accel_mps2 + s1 - st.k1 * ed1 - e1
-        w2 = -setpoint.bearing_accel_rad_s2 + s2 - st.k2 * ed2 - e2
-        info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2}
-        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info)
+        w1 = -setpoint.range_accel_mps2 + s1 - k1 * ed1 - e1
+        w2 = -setpoint.bearing_accel_rad_s2 + s2 - k2 * ed2 - e2
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, (e1, e2, ed1, ed2))
+
+
+_INFO = StepInfo.named("e1", "e2", "e1_dot", "e2_dot")
 
 
 def finish(
     u: tuple[float, float],
     events: frozenset[Event],
-    info: dict[str, float],
+    info_type: type[StepInfo],
+    info_values: tuple[float, ...],
     memory: object = None,
 ) -> ControllerStep:
-    """Package u_k with the step's diagnostics ``info`` (each law builds its dict in one
-    go); a non-finite output (impossible with the guards, kept as a last line of defence)
-    becomes zero and is reported.  Builds the step as ``ControllerStep._trusted`` and
-    ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
+    """Package u_k with the step's diagnostics (``info_values`` under ``info_type``'s
+    names); a non-finite output (impossible with the guards, kept as a last line of
+    defence) becomes zero and is reported.  Builds the step as ``ControllerStep._trusted``
+    and ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
     u1, u2 = u
     if not (u1 - u1 == 0.0 and u2 - u2 == 0.0):  # x - x is 0 exactly when x is finite
         u1 = u2 = 0.0
         events = events | {Event.NONFINITE_OUTPUT}
+    info = info_type()
+    info._values = info_values
     out = _ExtendedFill()
     out.speed_rate_mps2 = u1
     out.turn_rate_rad_s = u2

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from math import cos, sin
 from typing import ClassVar
 
 from uavform.controllers._formation import (
@@ -22,10 +23,17 @@ from uavform.controllers._formation import (
     g_solve_sc,
     vk_squared_term_sc,
 )
-from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController, StepInfo
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
-from uavform.types import FormationSetpoint, Pose, VehicleState, trusted_constructor, wrap_pi
+from uavform.types import (
+    FormationSetpoint,
+    Pose,
+    VehicleState,
+    fill_class,
+    trusted_constructor,
+    wrap_pi,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,47 +70,52 @@ class LeaderTrack:
     @property
     def speed_mps(self) -> float:
         """Signed speed along the heading (negative: reversing)."""
-        return self.vel_north_mps * math.cos(self.heading_rad) + self.vel_east_mps * math.sin(
-            self.heading_rad
-        )
+        h = self.heading_rad
+        return self.vel_north_mps * cos(h) + self.vel_east_mps * sin(h)
 
 
 LeaderTrack._trusted = staticmethod(trusted_constructor(LeaderTrack))
+_TrackFill = fill_class(LeaderTrack)  # the twin track_leader fills inline (one per sample)
 
 
 def track_leader(
     memory: LeaderTrack | None, pose: Pose, settings: LeaderTrackerSettings
 ) -> LeaderTrack:
-    """One α-β update with a new leader pose (a repeated/stale sample only predicts)."""
+    """One α-β update with a new leader pose (a repeated/stale sample only predicts).
+    Builds the new track as ``LeaderTrack._trusted`` does, inline (every step of C3)."""
     if memory is None:
         return LeaderTrack._trusted(
             pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, 0.0, 0.0, 0.0, 1
         )
-    dt = pose.t_s - memory.t_s
+    t = pose.t_s
+    dt = t - memory.t_s
     if dt <= 0.0:
         return memory
-    a, b = settings.alpha, settings.beta
-    pn = memory.north_m + memory.vel_north_mps * dt
-    pe = memory.east_m + memory.vel_east_mps * dt
-    ph = memory.heading_rad + memory.turn_rate_rad_s * dt
-    rn, re, rh = pose.north_m - pn, pose.east_m - pe, wrap_pi(pose.heading_rad - ph)
-    if memory.samples == 1:  # second sample: initialise the rates by a plain difference
-        vn = (pose.north_m - memory.north_m) / dt
-        ve = (pose.east_m - memory.east_m) / dt
-        w = wrap_pi(pose.heading_rad - memory.heading_rad) / dt
+    n, e, h = pose.north_m, pose.east_m, pose.heading_rad
+    vn, ve, w = memory.vel_north_mps, memory.vel_east_mps, memory.turn_rate_rad_s
+    samples = memory.samples
+    if samples == 1:  # second sample: initialise the rates by a plain difference
         return LeaderTrack._trusted(
-            pose.t_s, pose.north_m, pose.east_m, pose.heading_rad, vn, ve, w, 2
-        )
-    return LeaderTrack._trusted(
-        pose.t_s,
-        pn + a * rn,
-        pe + a * re,
-        wrap_pi(ph + a * rh),
-        memory.vel_north_mps + b * rn / dt,
-        memory.vel_east_mps + b * re / dt,
-        memory.turn_rate_rad_s + b * rh / dt,
-        memory.samples + 1,
-    )
+            t, n, e, h,
+            (n - memory.north_m) / dt, (e - memory.east_m) / dt,
+            wrap_pi(h - memory.heading_rad) / dt, 2,
+        )  # fmt: skip
+    a, b = settings.alpha, settings.beta
+    pn = memory.north_m + vn * dt
+    pe = memory.east_m + ve * dt
+    ph = memory.heading_rad + w * dt
+    rn, re, rh = n - pn, e - pe, wrap_pi(h - ph)
+    track = _TrackFill()
+    track.t_s = t
+    track.north_m = pn + a * rn
+    track.east_m = pe + a * re
+    track.heading_rad = wrap_pi(ph + a * rh)
+    track.vel_north_mps = vn + b * rn / dt
+    track.vel_east_mps = ve + b * re / dt
+    track.turn_rate_rad_s = w + b * rh / dt
+    track.samples = samples + 1
+    track.__class__ = LeaderTrack
+    return track  # type: ignore[return-value]
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,8 +156,12 @@ class RobustController(SettingsController):
 
     def __init__(self, settings: RobustSettings | None = None) -> None:
         super().__init__(settings)
-        st = self.settings  # frozen: s(·) of (4.30) bound once
-        self._switch = st.switching.function(st.switching_width)
+        st = self.settings  # frozen: what a step reads of it, bound once (β1 s(e) built once)
+        beta_s = st.switching.closure(
+            st.switching_width, "e1, e2", "b1 * S(e1), b2 * S(e2)", b1=st.beta1, b2=st.beta2
+        )
+        k1, k2 = st.k1, st.k2  # the gains' products of (4.30), as the law multiplies them
+        self._law = (st.tracker, st.guards, 2.0 * k1, 2.0 * k2, k1 * k1, k2 * k2, beta_s)
 
     def step(
         self,
@@ -156,36 +173,29 @@ class RobustController(SettingsController):
     ) -> ControllerStep:
         if isinstance(leader, VehicleState):  # structural: C3 never sees leader velocity
             leader = leader.pose()
-        st = self.settings
-        track = track_leader(memory, leader, st.tracker)
+        tracker, guards, two_k1, two_k2, k1_sq, k2_sq, beta_s = self._law
+        track = track_leader(memory, leader, tracker)
         lead_t = own.t_s - track.t_s  # extrapolate the leader to our sample time
-        lead_n, lead_e, lead_psi = leader.north_m, leader.east_m, leader.heading_rad
+        wj = track.turn_rate_rad_s
         if lead_t > 0.0:
             lead_n = track.north_m + track.vel_north_mps * lead_t
             lead_e = track.east_m + track.vel_east_mps * lead_t
-            lead_psi = track.heading_rad + track.turn_rate_rad_s * lead_t
+            lead_psi = track.heading_rad + wj * lead_t
+        else:
+            lead_n, lead_e, lead_psi = leader.north_m, leader.east_m, leader.heading_rad
         vj = track.speed_mps
         l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, _, _ = error_state(
-            own, lead_n, lead_e, lead_psi, setpoint, st.guards, vj, track.turn_rate_rad_s
+            own, lead_n, lead_e, lead_psi, setpoint, guards, vj, wj
         )
         q1, q2 = vk_squared_term_sc(l, sg, cg)
-        k1, k2, sw = st.k1, st.k2, self._switch
-        w1 = (
-            -setpoint.range_accel_mps2
-            + q1 * v * v
-            - 2.0 * k1 * ed1
-            - k1 * k1 * e1
-            - st.beta1 * sw(e1)
-        )
-        w2 = (
-            -setpoint.bearing_accel_rad_s2
-            + q2 * v * v
-            - 2.0 * k2 * ed2
-            - k2 * k2 * e2
-            - st.beta2 * sw(e2)
-        )
-        info = {
-            "e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2,
-            "leader_speed_est_mps": vj, "leader_turn_rate_est_rad_s": track.turn_rate_rad_s,
-        }  # fmt: skip
-        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info, track)
+        bs1, bs2 = beta_s(e1, e2)  # β1 s(e)
+        # -F̈^d + [..]V_k² - 2Kė - K²e - β1 s(e), with 2K and K² of the settings
+        w1 = -setpoint.range_accel_mps2 + q1 * v * v - two_k1 * ed1 - k1_sq * e1 - bs1
+        w2 = -setpoint.bearing_accel_rad_s2 + q2 * v * v - two_k2 * ed2 - k2_sq * e2 - bs2
+        info = (e1, e2, ed1, ed2, vj, wj)
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, info, track)
+
+
+_INFO = StepInfo.named(
+    "e1", "e2", "e1_dot", "e2_dot", "leader_speed_est_mps", "leader_turn_rate_est_rad_s"
+)

@@ -15,7 +15,7 @@ from uavform.controllers._formation import (
     g_solve_sc,
     sliding_terms_sc,
 )
-from uavform.controllers.base import ControllerStep, OutputKind, SettingsController
+from uavform.controllers.base import ControllerStep, OutputKind, SettingsController, StepInfo
 from uavform.controllers.feedback_linearization import finish
 from uavform.errors import InvalidValueError
 from uavform.types import FormationSetpoint, VehicleState
@@ -48,19 +48,20 @@ class SlidingModeSettings:
                 "switching_gain", 0.0, "> 0 when linear_gain is 0 (φ(r) must not vanish)"
             )
 
-    def phi_function(self) -> Callable[[float], float]:
-        """φ(r) = c·r + a·s(r) as a one-argument function (bound once by the controller)."""
-        c, a = self.linear_gain, self.switching_gain
-        s = self.switching.function(self.switching_width)
+    def phi_function(self) -> Callable[[float, float], tuple[float, float]]:
+        """φ(r) = c·r + a·s(r) of r = [r1, r2], component by component, as a function of
+        (r1, r2) (bound once by the controller; :meth:`Switching.closure`)."""
+        return self.switching.closure(
+            self.switching_width,
+            "r1, r2",
+            "c * r1 + a * S(r1), c * r2 + a * S(r2)",
+            c=self.linear_gain,
+            a=self.switching_gain,
+        )
 
-        def phi(r: float) -> float:
-            return c * r + a * s(r)
-
-        return phi
-
-    def phi(self, r: float) -> float:
+    def phi(self, r1: float, r2: float) -> tuple[float, float]:
         """φ(r) (:meth:`phi_function`)."""
-        return self.phi_function()(r)
+        return self.phi_function()(r1, r2)
 
 
 class SlidingModeController(SettingsController):
@@ -80,7 +81,8 @@ class SlidingModeController(SettingsController):
 
     def __init__(self, settings: SlidingModeSettings | None = None) -> None:
         super().__init__(settings)
-        self._phi = self.settings.phi_function()  # the settings are frozen
+        st = self.settings  # frozen: what a step reads of it, bound once (φ built once)
+        self._law = (st.guards, st.k1, st.k2, st.phi_function())
 
     def step(
         self,
@@ -90,20 +92,22 @@ class SlidingModeController(SettingsController):
         setpoint: FormationSetpoint,
         memory: None = None,
     ) -> ControllerStep:
-        st = self.settings
+        guards, k1, k2, phi = self._law
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
         l, _, _, v, e1, e2, ed1, ed2, ldot, etadot, events, sg, cg, se, ce = error_state(
-            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, st.guards, vj, wj
+            own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, guards, vj, wj
         )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
         t1, t2 = sliding_terms_sc(
             l, sg, cg, se, ce, v, vj, wj, leader.speed_rate_mps2, leader.turn_accel_rad_s2,
             ldot, etadot,
         )  # fmt: skip
-        k1, k2, phi = st.k1, st.k2, self._phi
         r1 = ed1 + k1 * e1
         r2 = ed2 + k2 * e2
-        w1 = -setpoint.range_accel_mps2 - t1 - k1 * ed1 - phi(r1)
-        w2 = -setpoint.bearing_accel_rad_s2 - t2 - k2 * ed2 - phi(r2)
-        info = {"e1": e1, "e2": e2, "e1_dot": ed1, "e2_dot": ed2, "r1": r1, "r2": r2}
-        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, info)
+        phi1, phi2 = phi(r1, r2)
+        w1 = -setpoint.range_accel_mps2 - t1 - k1 * ed1 - phi1
+        w2 = -setpoint.bearing_accel_rad_s2 - t2 - k2 * ed2 - phi2
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, (e1, e2, ed1, ed2, r1, r2))
+
+
+_INFO = StepInfo.named("e1", "e2", "e1_dot", "e2_dot", "r1", "r2")
