@@ -5,22 +5,22 @@ parallel by threads; they can by processes.  :class:`JsbsimWorker` is one forked
 owning some of the fleet's aircraft (:class:`~sim.jsbsim.vehicle.JsbsimVehicle`, built in
 the worker); the fleet loop sees each of them as a :class:`RemoteJsbsimVehicle`, the same
 :class:`~uavform.autopilot.HoldingAutopilot` port.  Every tick: as soon as the last of a
-worker's aircraft has been sent its command of the tick, :meth:`JsbsimWorker.post` sends
-the worker those commands (one message; the runner gives the workers the aircraft that
-come first in the leader-before-follower order, so a worker steps them while the fleet loop
-still runs the later followers' agents, and this process its own aircraft); at the end of
-the tick (:class:`~uavform.app.runner.LockstepClock`) :meth:`JsbsimWorker.collect`
-receives every remote aircraft's new state and airframe row (one message).  Until then the
-fleet loop sees the states of the tick.  A worker does to each of its aircraft exactly
-what the in-process path does (``send``, ``begin_period``, ``run_period``, ``end_period``;
-the aircraft are independent) and sends the doubles it computed, so a run's results are the
-same to the bit.
+worker's aircraft has been sent its command of the tick, :meth:`JsbsimWorker.post` hands
+the worker those commands (shared memory and a wake-up; the runner gives the workers the
+aircraft that come first in the leader-before-follower order, so a worker steps them while
+the fleet loop still runs the later followers' agents, and this process its own aircraft);
+at the end of the tick (:class:`~uavform.app.runner.LockstepClock`)
+:meth:`JsbsimWorker.collect` takes every remote aircraft's new state and airframe row.
+Until then the fleet loop sees the states of the tick.  A worker does to each of its
+aircraft exactly what the in-process path does (``send``, ``begin_period``, ``run_period``,
+``end_period``; the aircraft are independent) and hands back the doubles it computed, so a
+run's results are the same to the bit.
 
 Faults end the run cleanly: a worker that dies (or fails) raises :class:`WorkerError` in the
 fleet loop at the tick it was needed; Ctrl-C and SIGTERM are the parent's (a worker ignores
 SIGINT — a terminal sends it to the whole process group — and is ended by its parent);
-:meth:`JsbsimWorker.close` (the runner's ``finally``) closes the pipe, which ends the
-worker's loop, and reaps it, killing it if it has not ended within 2 s.  A worker also dies
+:meth:`JsbsimWorker.close` (the runner's ``finally``) tells the worker to stop, which ends
+its loop, and reaps it, killing it if it has not ended within 2 s.  A worker also dies
 with its parent (``PR_SET_PDEATHSIG``) if the parent is killed outright.
 
 Workers are forked (after the parent's imports: no start-up cost, the aircraft built in
@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import mmap
 import multiprocessing
 import os
 import pickle
+import select
 import signal
 import struct
 from collections.abc import Callable, Sequence
@@ -54,7 +56,8 @@ REPLY_DOUBLES = 19
 COMMAND_DOUBLES = 3
 #: how long :meth:`JsbsimWorker.close` waits for a worker to end before killing it
 CLOSE_TIMEOUT_S = 2.0
-_FAILED = b"\x01"  # a reply that starts with it is a pickled failure (else 0)
+_FAILED = b"\x01"  # a pipe message that starts with it is a pickled failure
+_STEP, _STOP = 1, 2  # the command area's opcode
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
@@ -202,16 +205,22 @@ class JsbsimWorker:
     control period per :meth:`post`, answering each with their new states
     (:meth:`collect`).  ``vehicles``: the fleet loop's side of each, in the same order.
     ``periods``: the control periods of the run (the last tick advances nothing: no
-    aircraft is posted more often).  ``inherited``: the parent's ends of the other workers'
-    pipes, closed in the child (so that each worker sees its own pipe close when the
-    parent goes)."""
+    aircraft is posted more often).  ``inherited``: what the parent holds of the other
+    workers (file descriptors), closed in the child.
+
+    Transport: the set-up (the initial states, a construction failure) and any failure
+    go over a pipe; the ticks through shared memory (the commands, the states), each side
+    woken by an eventfd.  Not a pipe or a socket for the ticks: their wake-ups are "sync"
+    (the waker is taken to sleep next), so Linux puts the woken worker on the waker's CPU
+    — measured, the parent and its worker then shared one CPU every tick and were slower
+    than one process; an eventfd wakes the worker where it last ran."""
 
     def __init__(
         self,
         builders: Sequence[Builder],
         vehicles: Sequence[RemoteJsbsimVehicle],
         periods: int,
-        inherited: Sequence[Connection] = (),
+        inherited: Sequence[int] = (),
     ) -> None:
         if len(builders) != len(vehicles) or not vehicles:
             raise InvalidValueError("vehicles", len(vehicles), f"{len(builders)} (>= 1)")
@@ -225,16 +234,21 @@ class JsbsimWorker:
         self._periods = periods
         self._posted = False
         self._unsent = n
-        self._commands = struct.Struct(f"<{COMMAND_DOUBLES * n}d")
-        self._reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d")
+        self._layout = layout = _Layout(n)
+        self._shm = mmap.mmap(-1, layout.size)  # shared with the child (MAP_SHARED)
+        self._wake_worker = os.eventfd(0)
+        self._wake_parent = os.eventfd(0, os.EFD_NONBLOCK)
         ctx = multiprocessing.get_context("fork")
         self.conn, child = ctx.Pipe(duplex=True)
+        #: what the parent holds of this worker, for the workers forked after it to close
+        self.fds = (self.conn.fileno(), self._wake_worker, self._wake_parent)
         self.process = ctx.Process(
             target=_serve,
-            args=(child, list(builders), [*inherited, self.conn], os.getpid()),
+            args=(child, list(builders), [*inherited, self.conn.fileno()], os.getpid(),
+                  self._shm, self._wake_worker, self._wake_parent),
             name="uavform-jsbsim-" + ",".join(v.vid for v in vehicles),
             daemon=True,
-        )
+        )  # fmt: skip
         # a signal between the fork and the child's handlers would hit the child as the
         # parent's (KeyboardInterrupt): blocked across the fork, pending in the parent
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
@@ -243,9 +257,8 @@ class JsbsimWorker:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
             child.close()
-        self._send = self.conn.send_bytes
-        self._recv = self.conn.recv_bytes
         self.pid = self.process.pid
+        self._sentinel = self.process.sentinel
 
     def ready(self) -> tuple[int, BaseException] | None:
         """Wait for the aircraft to be built; their initial states, or the first one's
@@ -253,7 +266,7 @@ class JsbsimWorker:
         data = self._receive()
         if data[:1] == _FAILED:
             return self._failure(data)
-        self._load(data)
+        self._load()
         return None
 
     @property
@@ -277,38 +290,56 @@ class JsbsimWorker:
         for veh in self.vehicles:
             c = veh._cmd
             values += (c.speed_mps, c.turn_rate_rad_s, c.alt_m)
-        try:
-            self._send(self._commands.pack(*values))
-        except OSError:
-            raise self._lost() from None
+        self._layout.commands.pack_into(self._shm, 0, _STEP, *values)
+        os.eventfd_write(self._wake_worker, 1)
 
     def collect(self) -> None:
         """Receive the aircraft's new states and airframe rows (after :meth:`post`)."""
-        data = self._receive()
-        if data[:1] == _FAILED:
-            raise self._failure(data)[1]
-        self._load(data)
+        try:
+            os.eventfd_read(self._wake_parent)  # answered already: no wait
+        except BlockingIOError:
+            self._wait()
+        if self._shm[self._layout.reply_at]:  # the worker failed: why, on the pipe
+            raise self._failure(self._receive())[1]
+        self._load()
         self._posted = False
         self._unsent = len(self.vehicles)
 
     def close(self) -> None:
-        """End the worker (its pipe closed: it leaves its loop) and reap it; killed if it
-        has not ended within :data:`CLOSE_TIMEOUT_S`."""
+        """End the worker (told to stop: it leaves its loop) and reap it; killed if it has
+        not ended within :data:`CLOSE_TIMEOUT_S`."""
+        p = self.process
+        if p.pid is not None and p.exitcode is None:
+            with contextlib.suppress(OSError, ValueError):
+                self._shm[0] = _STOP
+                os.eventfd_write(self._wake_worker, 1)
+            p.join(CLOSE_TIMEOUT_S)
+            if p.exitcode is None:
+                p.kill()
+                p.join()
+        for fd in (self._wake_worker, self._wake_parent):
+            with contextlib.suppress(OSError):
+                os.close(fd)
         with contextlib.suppress(OSError):
             self.conn.close()
-        p = self.process
-        if p.pid is None:
-            return
-        p.join(CLOSE_TIMEOUT_S)
-        if p.exitcode is None:
-            p.kill()
-            p.join()
-        p.close()
+        self._shm.close()
+        if p.pid is not None:
+            p.close()
 
     # -- internals ------------------------------------------------------------------
+    def _wait(self) -> None:
+        """Block until the worker answers, or ends (then :meth:`_lost`)."""
+        while True:
+            ready, _, _ = select.select([self._wake_parent, self._sentinel], [], [])
+            if self._wake_parent in ready:
+                os.eventfd_read(self._wake_parent)
+                return
+            raise self._lost()
+
     def _receive(self) -> bytes:
+        """A message on the pipe (the set-up, a failure); the worker's end is a loss."""
         try:
-            return self._recv()
+            return self.conn.recv_bytes()
         except (EOFError, OSError):
             raise self._lost() from None
 
@@ -320,8 +351,8 @@ class JsbsimWorker:
             return index, WorkerError(f"{self._who()} failed: {field}")
         return index, cls(field, value, allowed)
 
-    def _load(self, data: bytes) -> None:
-        values = self._reply.unpack(data)
+    def _load(self) -> None:
+        values = self._layout.reply.unpack_from(self._shm, self._layout.reply_at)
         i = 1
         for veh in self.vehicles:
             veh._load(values, i)
@@ -344,6 +375,18 @@ class JsbsimWorker:
         return WorkerError(f"{self._who()} ended during the run ({how})")
 
 
+class _Layout:
+    """The shared memory of a worker of ``n`` aircraft: the command area (an opcode, then
+    :data:`COMMAND_DOUBLES` an aircraft), then the reply area (a status, 0 or failed, then
+    :data:`REPLY_DOUBLES` an aircraft)."""
+
+    def __init__(self, n: int) -> None:
+        self.commands = struct.Struct(f"<B{COMMAND_DOUBLES * n}d")
+        self.reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d")
+        self.reply_at = -(-self.commands.size // 64) * 64  # its own cache line
+        self.size = self.reply_at + self.reply.size
+
+
 def _describe(index: int, e: BaseException) -> bytes:
     """A construction failure, as :meth:`JsbsimWorker.ready` rebuilds it."""
     if isinstance(e, InvalidValueError):
@@ -361,48 +404,60 @@ def _die_with_parent(parent_pid: int) -> None:
 
 
 def _serve(
-    conn: Connection, builders: list[Builder], inherited: list[Connection], parent_pid: int
+    conn: Connection,
+    builders: list[Builder],
+    inherited: list[int],
+    parent_pid: int,
+    shm: mmap.mmap,
+    wake_me: int,
+    wake_parent: int,
 ) -> None:
-    """The worker process: build the aircraft, then one control period per message."""
-    for c in inherited:
-        c.close()
+    """The worker process: build the aircraft, then one control period per wake-up."""
+    for fd in inherited:
+        with contextlib.suppress(OSError):
+            os.close(fd)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
     _die_with_parent(parent_pid)
-    with contextlib.suppress(EOFError, OSError):  # the parent has gone: nothing to report
-        _loop(conn, builders)
+    with contextlib.suppress(OSError):  # the parent has gone: nothing to report
+        _loop(conn, builders, shm, wake_me, wake_parent)
 
 
-def _loop(conn: Connection, builders: list[Builder]) -> None:
-    send, recv = conn.send_bytes, conn.recv_bytes
+def _loop(
+    conn: Connection, builders: list[Builder], shm: mmap.mmap, wake_me: int, wake_parent: int
+) -> None:
     vehicles: list[JsbsimVehicle] = []
     for index, build in builders:
         try:
             vehicles.append(build())
         except Exception as e:
-            send(_FAILED + _describe(index, e))
+            conn.send_bytes(_FAILED + _describe(index, e))
             return
-    n = len(vehicles)
-    commands = struct.Struct(f"<{COMMAND_DOUBLES * n}d")
-    reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d").pack
+    layout = _Layout(len(vehicles))
+    commands, at = layout.commands.unpack_from, layout.reply_at
+    reply = layout.reply.pack_into
     trusted = HoldCommand._trusted
+    read, write = os.eventfd_read, os.eventfd_write
 
-    def states() -> bytes:
+    def answer() -> None:
         values: list[float] = [0]
         for veh in vehicles:
             values += veh.state_fields()
             values += veh.airframe_sample()
             values.append(1.0 if veh._crashed else 0.0)
-        return reply(*values)
+        reply(shm, at, *values)
 
-    send(states())
+    answer()
+    conn.send_bytes(b"\0")  # built: the initial states are in the reply area
     while True:
-        data = recv()  # EOFError when the parent closes the pipe: the run is over
+        read(wake_me)
+        c = commands(shm, 0)
+        if c[0] != _STEP:  # told to stop: the run is over
+            return
         try:
-            c = commands.unpack(data)
             for i, veh in enumerate(vehicles):
-                j = COMMAND_DOUBLES * i
+                j = 1 + COMMAND_DOUBLES * i
                 veh.send(trusted(c[j], c[j + 1], c[j + 2]))
             for veh in vehicles:
                 veh.begin_period()
@@ -410,11 +465,13 @@ def _loop(conn: Connection, builders: list[Builder]) -> None:
                 veh.run_period()
             for veh in vehicles:
                 veh.end_period()
-            out = states()
+            answer()
         except Exception as e:
-            send(_FAILED + _describe(-1, e))
+            conn.send_bytes(_FAILED + _describe(-1, e))
+            shm[at] = 1
+            write(wake_parent, 1)
             return
-        send(out)
+        write(wake_parent, 1)
 
 
 __all__ = [

@@ -226,7 +226,8 @@ def lockstep_vehicles(
                 proxies.append(RemoteJsbsimVehicle(v.id, v.limits, v.jsbsim.aircraft, init))
             remote.update(zip(idx, proxies, strict=True))
             builders = [(i, _builder(specs[i], dt, substeps)) for i in idx]
-            workers.append(JsbsimWorker(builders, proxies, periods, [w.conn for w in workers]))
+            inherited = [fd for w in workers for fd in w.fds]
+            workers.append(JsbsimWorker(builders, proxies, periods, inherited))
         vehicles: dict[str, Vehicle] = {}
         failures: list[tuple[int, BaseException]] = []
         for i, v in enumerate(specs):
