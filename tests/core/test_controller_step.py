@@ -6,8 +6,10 @@ tracker built inline and the gains' products taken once."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -107,8 +109,12 @@ def test_step_info_reads_as_its_dict():
     assert other != info and info != {"e1": 1.5, "e2": -0.25}
     with pytest.raises(ValueError, match="repeated"):
         StepInfo.named("e1", "e1")
+    assert StepInfo.named("e1", "e2", "r1") is kind
+    again = pickle.loads(pickle.dumps(info))
+    assert type(again) is kind and again == info and copy.deepcopy(info) == info
     step = ControllerStep(ExtendedInput(0.1, 0.2), None, frozenset(), info)
     assert step == ControllerStep(ExtendedInput(0.1, 0.2), None, frozenset(), plain)
+    assert pickle.loads(pickle.dumps(step)) == step
 
 
 def _alpha_beta(memory: LeaderTrack, pose: Pose, a: float, b: float) -> LeaderTrack:

@@ -100,16 +100,24 @@ class StepInfo(Mapping[str, float]):
     _names: ClassVar[tuple[str, ...]] = ()
     _index: ClassVar[dict[str, int]] = {}
 
-    @classmethod
-    def named(cls, *names: str) -> type[StepInfo]:
-        """The StepInfo type of these names (an instance ``i``: ``i._values = (...)``, the
-        values in the same order: what :func:`~uavform.controllers.feedback_linearization.
-        finish` does)."""
+    @staticmethod
+    def named(*names: str) -> type[StepInfo]:
+        """The StepInfo type of these names, one per tuple of names (an instance ``i``:
+        ``i._values = (...)``, the values in the same order: what
+        :func:`~uavform.controllers.feedback_linearization.finish` does)."""
+        known = _STEP_INFO_TYPES.get(names)
+        if known is not None:
+            return known
         index = {n: i for i, n in enumerate(names)}
         if len(index) != len(names):
             raise ValueError(f"repeated names: {names}")
-        ns = {"__slots__": (), "_names": names, "_index": index}
-        return type(f"StepInfo[{', '.join(names)}]", (cls,), ns)
+        ns = {"__slots__": (), "_names": names, "_index": index, "__module__": __name__}
+        kind = _STEP_INFO_TYPES[names] = type(f"StepInfo[{', '.join(names)}]", (StepInfo,), ns)
+        return kind
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled as its names and values (its type is rebuilt by :meth:`named`)."""
+        return (_step_info, (self._names, self._values))
 
     def __getitem__(self, key: str) -> float:
         return self._values[self._index[key]]  # type: ignore[no-any-return]
@@ -132,6 +140,16 @@ class StepInfo(Mapping[str, float]):
 
     def __repr__(self) -> str:
         return repr(dict(zip(self._names, self._values, strict=True)))
+
+
+_STEP_INFO_TYPES: dict[tuple[str, ...], type[StepInfo]] = {}
+
+
+def _step_info(names: tuple[str, ...], values: tuple[float, ...]) -> StepInfo:
+    """The StepInfo of ``names`` holding ``values`` (unpickling)."""
+    info = StepInfo.named(*names)()
+    info._values = values
+    return info
 
 
 @dataclass(frozen=True, slots=True)
