@@ -55,8 +55,10 @@ the velocity vector, and ATTITUDE's yaw and body rates carry the yaw mode on top
 leader's ω̇ from them is ±0.05 rad/s² of noise, ×100 m of range in C1/C2's feed-forward.
 So the adapter reports
 
-    ψ  = χ, the course over the ground of GLOBAL_POSITION_INT's velocity (≥ 5 m/s), moved
-         on by ω̂ to the state's time;
+    ψ  = χ, the course over the ground of GLOBAL_POSITION_INT's velocity (≥ 5 m/s), through
+         a complementary filter with ω̂ (ψ̂ ← ψ̂ + ω̂ δt + (χ − ψ̂ − ω̂ δt)·δt/τ at each velocity
+         sample, τ = ``heading_filter_tau_s``, 2 s; 0: χ itself), moved on by ω̂ to the
+         state's time;
     ω̂  = k g tan φ / V_g + c, the coordinated-turn rate of the measured bank (V_g the
          ground speed), plus c: the mean of χ̇ − k g tan φ / V_g (φ interpolated to each
          velocity sample's time) low-passed over ``trim_tau_s`` while the roll has been
@@ -65,7 +67,11 @@ So the adapter reports
     ω̇  = the first-order filtered difference of ω̂ (``rate_filter_tau_s`` of the telemetry).
 
 Measured through it at constant commands: ω̂ sd 0.0004 rad/s (ATTITUDE's ψ̇: 0.006), the
-mean equal to the course rate's to 0.0005 rad/s.  The heading target the turn hold sends
+mean equal to the course rate's to 0.0005 rad/s.  The course itself carries the yaw mode
+(it rings by ± 0.01 rad after a bank change: the mode's side force turns the path) and C3's
+damping feeds the own heading back into the turn command (docs/flight.md): with the raw
+course C3's turn command oscillated at 1.0-1.1 Hz by 0.09-0.10 rad/s (sd above a 2 s mean)
+on real ArduPlane SITL; through the filter, 0.023-0.025.  The heading target the turn hold sends
 is still built from ATTITUDE's yaw, the angle the firmware's heading controller compares it
 with (from the course a straight leg would carry the skid offset into the bank demand).
 """
@@ -110,6 +116,9 @@ class PlaneTurnHold:
     path_frame: bool = True  # report course and bank-based turn rate (module docstring)
     trim_tau_s: float = 2.0  # low-pass of the course rate's offset from the bank's
     course_min_speed_mps: float = 5.0  # below: the decoded heading and rate are kept
+    #: the reported heading: ω̂ integrated, pulled to the course over this (0: the course
+    #: itself); keeps the airframe's 1 Hz yaw mode out of the formation's heading feedback
+    heading_filter_tau_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0.2 <= self.lead_rad <= 2.5:
@@ -126,6 +135,9 @@ class PlaneTurnHold:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise InvalidValueError(name, v, "a finite number > 0")
+        tau = self.heading_filter_tau_s
+        if not (math.isfinite(tau) and 0.0 <= tau <= 30.0):
+            raise InvalidValueError("heading_filter_tau_s", tau, "within [0, 30] s (0: off)")
 
     def heading_target(self, heading_rad: float, speed_eas_mps: float, turn_rate_rad_s: float):
         """(ψ_target in [0, 360) deg, lateral-acceleration limit p3 m/s²) for ω_c."""
@@ -161,6 +173,7 @@ class PathEstimator:
         self.yaw: float | None = None  # ATTITUDE's yaw (the heading controller's angle)
         self.vel: tuple[float, float, float] | None = None  # (t, vn, ve)
         self.course: tuple[float, float, float] | None = None  # (t, χ, ω_b at t)
+        self.path_heading: tuple[float, float] | None = None  # (t, ψ̂ at t)
         self.trim = 0.0  # c
         self._moving_at: float | None = None  # the last time the roll moved
         self._rate: tuple[float, float, float] | None = None  # (t, ω̂, ω̇)
@@ -202,7 +215,7 @@ class PathEstimator:
     def _new_course(self, t: float) -> None:
         wb = self.bank_rate(t)
         if wb is None:
-            self.course = None
+            self.course = self.path_heading = None
             return
         assert self.vel is not None
         chi = math.atan2(self.vel[2], self.vel[1])
@@ -214,6 +227,21 @@ class PathEstimator:
             self.trim += (measured - self.trim) * min(1.0, dt / self.turn.trim_tau_s)
         if prev is None or t > prev[0]:
             self.course = (t, chi, wb)
+            self.path_heading = self._filtered_heading(t, chi, wb, prev)
+
+    def _filtered_heading(
+        self, t: float, chi: float, wb: float, prev: tuple[float, float, float] | None
+    ) -> tuple[float, float]:
+        """ψ̂ at t: the last ψ̂ moved on by the mean ω̂ over the interval, then pulled
+        toward the course by δt/τ (a complementary filter: the course below 1/τ, the
+        bank's rate above it); the course itself when off, at the start, or after a gap."""
+        tau = self.turn.heading_filter_tau_s
+        last = self.path_heading
+        if tau == 0.0 or prev is None or last is None or not 0.0 < t - last[0] <= 1.0:
+            return (t, chi)
+        dt = t - last[0]
+        pred = last[1] + (0.5 * (wb + prev[2]) + self.trim) * dt
+        return (t, wrap_pi(pred + wrap_pi(chi - pred) * min(1.0, dt / tau)))
 
     def refine(self, state: VehicleState, t: float | None) -> VehicleState:
         """``state`` with ψ = χ, ω = ω̂, ω̇ = d ω̂/dt; unchanged while slower than the
@@ -225,7 +253,8 @@ class PathEstimator:
             return state
         w = wb + self.trim
         age = min(max(t - c[0], 0.0), 0.5)
-        heading = wrap_pi(c[1] + w * age)
+        path = self.path_heading
+        heading = wrap_pi((c[1] if path is None else path[1]) + w * age)
         r = self._rate
         acc = 0.0 if r is None else r[2]
         if r is not None and t > r[0]:
