@@ -189,6 +189,11 @@ BAD = [
         "formation.wing.controller.hold.dead_time_s",
     ),
     (
+        "unknown C3 leader terms",
+        ["--set", 'formation.wing.controller={type = "C3", settings = {leader_terms = "sped"}}'],
+        "formation.wing.controller.settings.leader_terms",
+    ),
+    (
         "set point ahead of the leader",
         ["--set", "formation.wing.setpoint.bearing_rad=0"],
         "abeam of or behind",

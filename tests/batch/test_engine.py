@@ -78,12 +78,17 @@ def _assert_same(scenario, batch, run_index=0):
             "thesis/ch4_c2_turns",
             ["scenario.integrator_substeps=3", f"{W}.hold.speed_ref_bleed_s=2"],
         ),
+        ("thesis/ch4_c3_turns", [f'{W}.settings.leader_terms="estimated"']),
+        ("thesis/ch4_c3_turns", [f'{W}.settings.leader_terms="estimated"', *REALISTIC]),
         ("thesis/ch5_robust_backward", []),  # unicycles, C3 reversing
         # profile-driven hold mapping, reference governor, leader shaping (issue 8)
         ("flight/arduplane_c1_turns", []),
         ("flight/arduplane_c3_turns", []),
     ],
-    ids=["c1", "c2", "c3", "c1-real", "c2-real", "c3-real", "c2-sub", "ugv", "fl-c1", "fl-c3"],
+    ids=[
+        *("c1", "c2", "c3", "c1-real", "c2-real", "c3-real", "c2-sub", "c3-est", "c3-est-real"),
+        *("ugv", "fl-c1", "fl-c3"),
+    ],
 )
 def test_batch_reproduces_the_scalar_runner(name, sets):
     s = _load(name, sets)

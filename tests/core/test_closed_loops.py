@@ -23,6 +23,7 @@ O(δT), which is checked by halving δT.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from uavform.controllers.feedback_linearization import (
     FeedbackLinearizationController,
     FeedbackLinearizationSettings,
 )
-from uavform.controllers.robust import RobustController, RobustSettings
+from uavform.controllers.robust import LeaderTerms, RobustController, RobustSettings
 from uavform.controllers.sliding_mode import SlidingModeController, SlidingModeSettings
 from uavform.types import FormationSetpoint, Pose, VehicleState
 
@@ -296,22 +297,30 @@ C3_SETTINGS = RobustSettings(k1=2.0, k2=1.5, beta1=5.0, beta2=4.0, switching=Swi
 C3_SKIP_S = 0.05  # the tracker needs two leader samples; skip the start
 
 
-def leader_part_of_e_ddot(t: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Ω: ë(u_k = 0, true leader motion) - ë(u_k = 0, leader at rest), from the exact
-    kinematics (tests/core/test_derivations.py's reference), at logged states; (n, 2)."""
+def leader_part_of_e_ddot(
+    t: np.ndarray, z: np.ndarray, cancelled: LeaderTerms = LeaderTerms.NONE
+) -> np.ndarray:
+    """Ω: ë(u_k = 0, true leader motion) - ë(u_k = 0, the leader motion C3 cancels), from
+    the exact kinematics (tests/core/test_derivations.py's reference), at logged states;
+    (n, 2).  What (4.30) cancels is the leader at rest; with ``leader_terms = estimated``
+    the leader at its speed and turn rate, unaccelerated."""
     n = len(t)
     zero = np.zeros(n)
     (vj, vj_dot, vj_ddot), (wj, wj_dot, wj_ddot) = leader_speed(t), leader_turn(t)
     lead = Motion(zero, zero, z[:, 2], vj, vj_dot, vj_ddot, wj, wj_dot, wj_ddot)
-    rest = Motion(zero, zero, z[:, 2], zero, zero, zero, zero, zero, zero)
+    if cancelled is LeaderTerms.NONE:
+        rest = Motion(zero, zero, z[:, 2], zero, zero, zero, zero, zero, zero)
+    else:  # the leader at its speed and turn rate, unaccelerated
+        rest = Motion(zero, zero, z[:, 2], vj, zero, zero, wj, zero, zero)
     fol = Motion(
         z[:, 3] - z[:, 0], z[:, 4] - z[:, 1], z[:, 5], z[:, 6], zero, zero, zero, zero, zero
     )
     return (-fd_rates(lead, fol)[1] + fd_rates(rest, fol)[1]).T
 
 
-def c3_residual(dt: float) -> tuple[float, Run]:
-    run = simulate_sampled(RobustController(C3_SETTINGS), 3.0, dt)
+def c3_residual(dt: float, terms: LeaderTerms = LeaderTerms.NONE) -> tuple[float, Run]:
+    settings = dataclasses.replace(C3_SETTINGS, leader_terms=terms)
+    run = simulate_sampled(RobustController(settings), 3.0, dt)
     _assert_clean(run)
     e, ed, edd = time_derivatives(formation_error(run.z), dt, order=2)
     k = np.array([C3_SETTINGS.k1, C3_SETTINGS.k2])
@@ -319,17 +328,20 @@ def c3_residual(dt: float) -> tuple[float, Run]:
     r, rdot = ed + k * e, edd + k * ed
     lhs = rdot + k * r + beta * np.arctan(e / C3_SETTINGS.switching_width)
     idx = np.arange(round(C3_SKIP_S / dt), len(e), max(1, round(0.01 / dt)))
-    omega = leader_part_of_e_ddot(run.t[1:-1][idx], run.z[1:-1][idx])
+    omega = leader_part_of_e_ddot(run.t[1:-1][idx], run.z[1:-1][idx], terms)
     scale = np.abs(rdot[idx]) + np.abs(k * r[idx]) + np.abs(omega) + 1e-3
     assert np.abs(omega).max() > 0.05  # the leader's motion matters: the check has teeth
     return float(np.max(np.abs(lhs[idx] - omega) / scale)), run
 
 
-def test_c3_closed_loop_4_31_converges_with_the_sample_period() -> None:
+@pytest.mark.parametrize("terms", list(LeaderTerms))
+def test_c3_closed_loop_4_31_converges_with_the_sample_period(terms) -> None:
     """ṙ + Kr + β1 atan(e) = Ω up to the zero-order hold and the backward-difference leader
-    velocity, both O(δT): small at δT = 1 ms and halving with δT."""
-    coarse, _ = c3_residual(2e-3)
-    fine, run = c3_residual(1e-3)
+    velocity, both O(δT): small at δT = 1 ms and halving with δT — Ω the leader terms the
+    law leaves: all but the leader at rest for (4.30), the leader's accelerations with
+    ``leader_terms = estimated``."""
+    coarse, _ = c3_residual(2e-3, terms)
+    fine, run = c3_residual(1e-3, terms)
     assert fine < 5e-3, f"(4.31) worst relative residual {fine:.3g} at δT = 1 ms"
     assert 1.5 < coarse / fine < 2.7, f"residual {coarse:.3g} → {fine:.3g}: not O(δT)"
     # the tracker's leader-velocity estimate is the truth up to O(δT)
@@ -435,3 +447,31 @@ def test_c3_heading_feedback_gain_at_its_equilibrium(k1, k2, bearing) -> None:
     sg, cg = math.sin(gamma), math.cos(gamma)
     expected = -2.0 * (k1 * sg * sg + k2 * cg * cg) + 2.0 * v / l * cg**3
     assert got == pytest.approx(expected, rel=1e-5, abs=1e-7)
+
+
+@pytest.mark.parametrize("terms", list(LeaderTerms))
+@pytest.mark.parametrize("bearing", [5 * math.pi / 4, 1.1 * math.pi, 0.6 * math.pi])
+def test_c3_leader_terms_put_the_straight_flight_equilibrium_on_the_slot(terms, bearing) -> None:
+    """Leader straight at constant speed, the follower in its slot, parallel, at the
+    leader's speed, the tracker converged: F̈ = 0, so (4.30)'s uncancelled leader terms
+    leave a nonzero command there (its equilibrium is off the slot) while S at the
+    tracker's (V̂_j, ω̂_j) cancels exactly what the kinematics have: u = 0."""
+    sp = FormationSetpoint(100.0, bearing)
+    ctrl = RobustController(RobustSettings(k1=1.2, k2=0.6, beta1=4.0, beta2=4.0,
+                                           switching_width=2.5, leader_terms=terms))  # fmt: skip
+    v, psi_j = 20.0, 0.3
+    mem, out = ctrl.reset(), None
+    for i in range(6):  # the α-β tracker converges exactly on a constant-velocity leader
+        t = 0.1 * i
+        ln, le = v * t * math.cos(psi_j), v * t * math.sin(psi_j)
+        a = psi_j + bearing
+        own = VehicleState(t, ln + 100 * math.cos(a), le + 100 * math.sin(a), 100.0, psi_j, v, 0.0)
+        out = ctrl.step(t, own, Pose(t, ln, le, 100.0, psi_j), sp, mem)
+        mem = out.memory
+    assert out.info["e1"] == pytest.approx(0.0, abs=1e-9)
+    assert out.info["e2_dot"] == pytest.approx(0.0, abs=1e-9)
+    u = np.array(out.output.as_tuple())
+    if terms is LeaderTerms.NONE:
+        assert np.abs(u).max() > 1e-2  # the V_k² term alone: (4.30)'s offset
+    else:
+        assert np.abs(u).max() < 1e-9

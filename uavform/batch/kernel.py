@@ -73,7 +73,8 @@ FP_T_HALF = 35  # campaign RMS from this time (half the run)
 FP_GOV = 36  # 1.0: the reference governor (uavform.governor) is on
 FP_GOV_LMAX, FP_GOV_BMAX = 37, 38
 FP_GOV_RR, FP_GOV_RA, FP_GOV_BR, FP_GOV_BA = 39, 40, 41, 42
-N_FP = 43
+FP_C3_LEAD = 43  # 1.0: C3's leader_terms = estimated (robust.LeaderTerms)
+N_FP = 44
 #: predictor quadrature (one sub-interval, 3 nodes): ppar[r, f, node, (w·h, s, a, b)]
 N_PNODES = 3
 
@@ -411,14 +412,18 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
         w1 = -sp_la - t1 - k1 * ed1 - phi1
         w2 = -sp_ba - t2 - k2 * ed2 - phi2
     else:  # C3 (4.30)
-        q1, q2 = vk_squared_term_sc(l, sgam, cgam)
+        if q[FP_C3_LEAD] > 0.0:  # S (4.13) at the tracker's (V̂_j, ω̂_j, 0, 0)
+            s1, s2 = s_terms_sc(l, sgam, cgam, seta, ceta, v, vj, wj, 0.0, 0.0)
+        else:
+            q1, q2 = vk_squared_term_sc(l, sgam, cgam)
+            s1, s2 = q1 * v * v, q2 * v * v
         kind, width = int(q[FP_SWKIND]), q[FP_SWWIDTH]
         w1 = (
-            -sp_la + q1 * v * v - 2.0 * k1 * ed1 - k1 * k1 * e1
+            -sp_la + s1 - 2.0 * k1 * ed1 - k1 * k1 * e1
             - q[FP_BETA1] * switch(kind, e1, width)
         )  # fmt: skip
         w2 = (
-            -sp_ba + q2 * v * v - 2.0 * k2 * ed2 - k2 * k2 * e2
+            -sp_ba + s2 - 2.0 * k2 * ed2 - k2 * k2 * e2
             - q[FP_BETA2] * switch(kind, e2, width)
         )  # fmt: skip
     u1, u2 = g_solve_sc(l, sgam, cgam, v, w1, w2)

@@ -27,6 +27,7 @@ import numpy as np
 
 from uavform.batch import kernel as K
 from uavform.controllers._formation import Switching
+from uavform.controllers.robust import LeaderTerms
 from uavform.errors import UavformError
 from uavform.models import HoldingParams, HoldingStep, StepCoefficients
 from uavform.prediction import predictor_model
@@ -36,6 +37,7 @@ from uavform.types import FormationSetpoint, VehicleKind
 #: controllers the kernel runs, and their code in it
 CONTROLLER_CODES = {"C1": 1, "C2": 2, "C3": 3}
 _SWITCHING_CODES = {Switching.SIGN: 0, Switching.ARCTAN: 1, Switching.SATURATION: 2}
+_LEADER_TERMS_CODES = {LeaderTerms.NONE: 0.0, LeaderTerms.ESTIMATED: 1.0}
 
 
 class NotBatchable(UavformError, ValueError):
@@ -197,6 +199,7 @@ def _pack_follower(f: Any, s: Scenario, q: Any, pnodes: Any) -> None:
     if c.type == "C3":
         q[K.FP_BETA1], q[K.FP_BETA2] = st.beta1, st.beta2
         q[K.FP_TRK_A], q[K.FP_TRK_B] = st.tracker.alpha, st.tracker.beta
+        q[K.FP_C3_LEAD] = _LEADER_TERMS_CODES[st.leader_terms]
     q[K.FP_RGUARD], q[K.FP_SGUARD] = st.guards.range_guard_m, st.guards.speed_guard_mps
     q[K.FP_H_TAUV], q[K.FP_H_TAUW] = hold.tau_speed_s, hold.tau_turn_s
     q[K.FP_H_KV], q[K.FP_H_KW] = hold.speed_gain, hold.turn_rate_gain

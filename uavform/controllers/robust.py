@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 from math import cos, sin
 from typing import ClassVar
 
@@ -21,6 +22,7 @@ from uavform.controllers._formation import (
     check_gains,
     error_state,
     g_solve_sc,
+    s_terms_sc,
     vk_squared_term_sc,
 )
 from uavform.controllers.base import ControllerStep, OutputKind, SettingsController, StepInfo
@@ -118,10 +120,31 @@ def track_leader(
     return track  # type: ignore[return-value]
 
 
+class LeaderTerms(Enum):
+    """What of S (4.13) C3 cancels.  (4.30) cancels only its V_k² part and leaves the rest,
+    Ω of (4.31), to the robust terms — so its equilibrium sits ≈ Ω/(K² + β/w) off the slot
+    even in straight flight (V_k² sin²γ / l is 2 m/s² at 20 m/s in a 100 m slot at 5π/4,
+    which the leader's own terms of S balance).  ``ESTIMATED`` evaluates S at the α-β
+    tracker's (V̂_j, ω̂_j) — still from the leader's poses alone — with the leader's
+    accelerations taken as zero, so Ω is only those accelerations and the estimation
+    error; S at V_j = ω_j = 0 is the V_k² term.  (S at V̂_j with ω_j = 0 is not offered:
+    it removes the straight-flight offset but leaves a turn's −V_j ω_j terms, so Ω jumps
+    by ≈ V_j ω_j at every leader turn where (4.30)'s barely moves; docs/flight.md.)"""
+
+    NONE = "none"  # (4.30) as printed: the V_k² term only
+    ESTIMATED = "estimated"  # S (4.13) at (V̂_j, ω̂_j, 0, 0)
+
+
+_ESTIMATED = LeaderTerms.ESTIMATED
+
+
 @dataclass(frozen=True, slots=True)
 class RobustSettings:
     """K = diag(k1, k2), β1 = diag(b1, b2) of (4.30); §4.4.3: K = diag(2, 2), β1 = diag(5, 5),
-    sgn replaced by arctan."""
+    sgn replaced by arctan.
+
+    ``leader_terms`` (:class:`LeaderTerms`): what of S (4.13) the law cancels.
+    """
 
     k1: float = 2.0
     k2: float = 2.0
@@ -131,8 +154,12 @@ class RobustSettings:
     switching_width: float = 1.0
     tracker: LeaderTrackerSettings = field(default_factory=LeaderTrackerSettings)
     guards: Guards = field(default_factory=Guards)
+    leader_terms: LeaderTerms = LeaderTerms.NONE
 
     def __post_init__(self) -> None:
+        if not isinstance(self.leader_terms, LeaderTerms):
+            allowed = ", ".join(repr(m.value) for m in LeaderTerms)
+            raise InvalidValueError("leader_terms", self.leader_terms, f"one of {allowed}")
         check_gains(
             k1=self.k1,
             k2=self.k2,
@@ -144,7 +171,9 @@ class RobustSettings:
 
 class RobustController(SettingsController):
     """C3 (4.30): u_k = g⁻¹(·)(-F̈^d + [sin²γ/l, 2 cos γ sin γ / l²]ᵀ V_k² - 2Kė - K²e - β1 s(e)),
-    giving ṙ = Ω - Kr - β1 s(e) (4.31) with Ω the bounded leader terms."""
+    giving ṙ = Ω - Kr - β1 s(e) (4.31) with Ω the bounded leader terms (the V_k² term
+    replaced by S (4.13) at the tracker's estimates with ``leader_terms``:
+    :class:`LeaderTerms`)."""
 
     leader_input: ClassVar[type] = Pose
     output_kind: ClassVar[OutputKind] = OutputKind.EXTENDED
@@ -161,7 +190,10 @@ class RobustController(SettingsController):
             st.switching_width, "e1, e2", "b1 * S(e1), b2 * S(e2)", b1=st.beta1, b2=st.beta2
         )
         k1, k2 = st.k1, st.k2  # the gains' products of (4.30), as the law multiplies them
-        self._law = (st.tracker, st.guards, 2.0 * k1, 2.0 * k2, k1 * k1, k2 * k2, beta_s)
+        estimated = st.leader_terms is _ESTIMATED
+        self._law = (
+            st.tracker, st.guards, 2.0 * k1, 2.0 * k2, k1 * k1, k2 * k2, beta_s, estimated
+        )  # fmt: skip
 
     def step(
         self,
@@ -173,7 +205,7 @@ class RobustController(SettingsController):
     ) -> ControllerStep:
         if isinstance(leader, VehicleState):  # structural: C3 never sees leader velocity
             leader = leader.pose()
-        tracker, guards, two_k1, two_k2, k1_sq, k2_sq, beta_s = self._law
+        tracker, guards, two_k1, two_k2, k1_sq, k2_sq, beta_s, estimated = self._law
         track = track_leader(memory, leader, tracker)
         lead_t = own.t_s - track.t_s  # extrapolate the leader to our sample time
         wj = track.turn_rate_rad_s
@@ -184,14 +216,18 @@ class RobustController(SettingsController):
         else:
             lead_n, lead_e, lead_psi = leader.north_m, leader.east_m, leader.heading_rad
         vj = track.speed_mps
-        l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, _, _ = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, se, ce = error_state(
             own, lead_n, lead_e, lead_psi, setpoint, guards, vj, wj
         )
-        q1, q2 = vk_squared_term_sc(l, sg, cg)
+        if estimated:  # S (4.13) at (V̂_j, ω̂_j, 0, 0)
+            s1, s2 = s_terms_sc(l, sg, cg, se, ce, v, vj, wj, 0.0, 0.0)
+        else:  # (4.30)'s V_k² term
+            q1, q2 = vk_squared_term_sc(l, sg, cg)
+            s1, s2 = q1 * v * v, q2 * v * v
         bs1, bs2 = beta_s(e1, e2)  # β1 s(e)
-        # -F̈^d + [..]V_k² - 2Kė - K²e - β1 s(e), with 2K and K² of the settings
-        w1 = -setpoint.range_accel_mps2 + q1 * v * v - two_k1 * ed1 - k1_sq * e1 - bs1
-        w2 = -setpoint.bearing_accel_rad_s2 + q2 * v * v - two_k2 * ed2 - k2_sq * e2 - bs2
+        # -F̈^d + S (or its V_k² term) - 2Kė - K²e - β1 s(e), with 2K and K² of the settings
+        w1 = -setpoint.range_accel_mps2 + s1 - two_k1 * ed1 - k1_sq * e1 - bs1
+        w2 = -setpoint.bearing_accel_rad_s2 + s2 - two_k2 * ed2 - k2_sq * e2 - bs2
         info = (e1, e2, ed1, ed2, vj, wj)
         return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, info, track)
 
