@@ -79,16 +79,17 @@ def usable_cpus() -> int:
 
 def idle_cpus() -> int:
     """CPUs to step aircraft on (``workers = "auto"``): the usable CPUs the last minute's
-    load average left idle, rounded, at least 1 (this process).  Processes in lockstep
-    gain only from a CPU of their own: sharing one with other work, each waits for the
-    other (on this 2-core machine, measured: 2 processes are ≈ 1.4× as fast as 1 with a
-    CPU idle and ≈ 0.8× with one taken, docs/jsbsim.md)."""
+    load average left idle, at least 1 (this process); a CPU counts when at least 3/4 of
+    it was.  Processes in lockstep gain only from a CPU of their own: sharing one with
+    other work, each waits for the other (docs/jsbsim.md: on this 2-core machine, 10
+    aircraft in 2 processes ran 1.1-1.25x as fast as in 1 with the other CPU idle, 0.7-0.9x
+    with other work on it)."""
     cpus = usable_cpus()
     try:
         load = os.getloadavg()[0]
     except OSError:
         return 1
-    return max(1, min(cpus, int(cpus - load + 0.5)))
+    return max(1, min(cpus, int(cpus - load + 0.25)))
 
 
 def partition(n: int, processes: int) -> list[range]:

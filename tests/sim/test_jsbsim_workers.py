@@ -103,7 +103,8 @@ def test_turbulence_is_each_aircraft_s_own_in_a_worker_too():
 
 
 @pytest.mark.parametrize(
-    ("cpus", "load", "idle"), [(2, 0.2, 2), (2, 0.6, 1), (2, 1.0, 1), (2, 7.0, 1), (4, 1.2, 3)]
+    ("cpus", "load", "idle"),
+    [(2, 0.2, 2), (2, 0.3, 1), (2, 0.6, 1), (2, 1.0, 1), (2, 7.0, 1), (4, 1.2, 3), (4, 0.0, 4)],
 )
 def test_auto_takes_the_cpus_the_load_leaves_idle(monkeypatch, cpus, load, idle):
     monkeypatch.setattr(workers_module, "usable_cpus", lambda: cpus)
