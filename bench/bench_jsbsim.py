@@ -66,8 +66,10 @@ def main(argv: list[str]) -> None:
     for n in [int(a) for a in argv] or [1, 3, 10]:
         wall = dict.fromkeys(workers, math.inf)
         cpu = dict.fromkeys(workers, math.inf)
-        for _ in range(repeat):
-            for w in workers:  # interleaved: each W meets the machine's load alike
+        for r in range(repeat):
+            # interleaved, each W meeting the machine's load alike, first and second in
+            # turn (a process's second run of a scenario is a few % faster than its first)
+            for w in workers if r % 2 == 0 else workers[::-1]:
                 sc = scenario(n)
                 t0, c0 = time.perf_counter(), _cpu_s()
                 run(sc, workers=w)

@@ -35,9 +35,11 @@ import mmap
 import multiprocessing
 import os
 import pickle
+import platform
 import select
 import signal
 import struct
+import time
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection
 from typing import Any
@@ -58,6 +60,10 @@ COMMAND_DOUBLES = 3
 CLOSE_TIMEOUT_S = 2.0
 _FAILED = b"\x01"  # a pipe message that starts with it is a pickled failure
 _STEP, _STOP = 1, 2  # the command area's opcode
+#: how long a side polls the shared memory for the other's answer before it sleeps on its
+#: eventfd (a tick's gap is ≈ 0.3-0.5 ms); 0 on CPUs that may reorder stores (below)
+SPIN_S = 1e-3 if platform.machine().lower() in ("x86_64", "amd64", "i386", "i686") else 0.0
+_SEQ = struct.Struct("<Q")
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
@@ -210,11 +216,17 @@ class JsbsimWorker:
     workers (file descriptors), closed in the child.
 
     Transport: the set-up (the initial states, a construction failure) and any failure
-    go over a pipe; the ticks through shared memory (the commands, the states), each side
-    woken by an eventfd.  Not a pipe or a socket for the ticks: their wake-ups are "sync"
-    (the waker is taken to sleep next), so Linux puts the woken worker on the waker's CPU
-    — measured, the parent and its worker then shared one CPU every tick and were slower
-    than one process; an eventfd wakes the worker where it last ran."""
+    go over a pipe; the ticks through shared memory (the commands, the states, each area
+    followed by its sequence number), each side woken by an eventfd.  Not a pipe or a
+    socket for the ticks: their wake-ups are "sync" (the waker is taken to sleep next), so
+    Linux puts the woken worker on the waker's CPU — measured, the parent and its worker
+    then shared one CPU every tick and were slower than one process; an eventfd wakes the
+    worker where it last ran.  Each side first polls the other's sequence number for up to
+    :data:`SPIN_S` (yielding the CPU between polls) and only then sleeps on its eventfd:
+    waking a sleeping CPU cost this virtual machine ≈ 0.2-0.4 ms of CPU a tick.  (The
+    writer stores an area, then its sequence number, then signals the eventfd — cheap
+    with no one asleep on it; the reader reads the number, then the area: in order on
+    x86's total store order, so the polling is on x86 only.)"""
 
     def __init__(
         self,
@@ -233,6 +245,7 @@ class JsbsimWorker:
         #: periods still to post; whether this tick's is posted; its vehicles not yet sent
         #: their command of the tick
         self._periods = periods
+        self._seq = 0  # ticks posted (the command area's sequence number)
         self._posted = False
         self._unsent = n
         self._layout = layout = _Layout(n)
@@ -291,15 +304,15 @@ class JsbsimWorker:
         for veh in self.vehicles:
             c = veh._cmd
             values += (c.speed_mps, c.turn_rate_rad_s, c.alt_m)
-        self._layout.commands.pack_into(self._shm, 0, _STEP, *values)
+        layout, shm = self._layout, self._shm
+        layout.commands.pack_into(shm, 0, _STEP, *values)
+        self._seq += 1
+        _SEQ.pack_into(shm, layout.cseq_at, self._seq)
         os.eventfd_write(self._wake_worker, 1)
 
     def collect(self) -> None:
         """Receive the aircraft's new states and airframe rows (after :meth:`post`)."""
-        try:
-            os.eventfd_read(self._wake_parent)  # answered already: no wait
-        except BlockingIOError:
-            self._wait()
+        _await(self._shm, self._layout.rseq_at, self._seq, self._wait)
         if self._shm[self._layout.reply_at]:  # the worker failed: why, on the pipe
             raise self._failure(self._receive())[1]
         self._load()
@@ -313,6 +326,8 @@ class JsbsimWorker:
         if p.pid is not None and p.exitcode is None:
             with contextlib.suppress(OSError, ValueError):
                 self._shm[0] = _STOP
+                self._seq += 1
+                _SEQ.pack_into(self._shm, self._layout.cseq_at, self._seq)
                 os.eventfd_write(self._wake_worker, 1)
             p.join(CLOSE_TIMEOUT_S)
             if p.exitcode is None:
@@ -329,13 +344,12 @@ class JsbsimWorker:
 
     # -- internals ------------------------------------------------------------------
     def _wait(self) -> None:
-        """Block until the worker answers, or ends (then :meth:`_lost`)."""
-        while True:
-            ready, _, _ = select.select([self._wake_parent, self._sentinel], [], [])
-            if self._wake_parent in ready:
-                os.eventfd_read(self._wake_parent)
-                return
+        """Sleep until the worker signals (maybe an answer polled already), or ends (then
+        :meth:`_lost`)."""
+        ready, _, _ = select.select([self._wake_parent, self._sentinel], [], [])
+        if self._wake_parent not in ready:
             raise self._lost()
+        os.eventfd_read(self._wake_parent)
 
     def _receive(self) -> bytes:
         """A message on the pipe (the set-up, a failure); the worker's end is a loss."""
@@ -378,14 +392,31 @@ class JsbsimWorker:
 
 class _Layout:
     """The shared memory of a worker of ``n`` aircraft: the command area (an opcode, then
-    :data:`COMMAND_DOUBLES` an aircraft), then the reply area (a status, 0 or failed, then
-    :data:`REPLY_DOUBLES` an aircraft)."""
+    :data:`COMMAND_DOUBLES` an aircraft), the reply area (a status, 0 or failed, then
+    :data:`REPLY_DOUBLES` an aircraft), the sequence numbers of the two (the ticks posted,
+    the ticks answered)."""
 
     def __init__(self, n: int) -> None:
         self.commands = struct.Struct(f"<B{COMMAND_DOUBLES * n}d")
         self.reply = struct.Struct(f"<B{REPLY_DOUBLES * n}d")
-        self.reply_at = -(-self.commands.size // 64) * 64  # its own cache line
-        self.size = self.reply_at + self.reply.size
+        line = 64  # each area and each sequence number on its own cache lines
+        self.reply_at = -(-self.commands.size // line) * line
+        self.cseq_at = -(-(self.reply_at + self.reply.size) // line) * line
+        self.rseq_at = self.cseq_at + line
+        self.size = self.rseq_at + line
+
+
+def _await(shm: mmap.mmap, at: int, seq: int, sleep: Callable[[], None]) -> None:
+    """Until the sequence number at ``at`` is ``seq``: polled for :data:`SPIN_S`, then
+    ``sleep`` (on the eventfd the other side signals after every store) between checks."""
+    unpack, clock, deadline = _SEQ.unpack_from, time.perf_counter, 0.0
+    while unpack(shm, at)[0] != seq:
+        if not deadline:
+            deadline = clock() + SPIN_S
+        elif clock() > deadline:
+            sleep()
+        else:
+            os.sched_yield()
 
 
 def _describe(index: int, e: BaseException) -> bytes:
@@ -437,9 +468,13 @@ def _loop(
             return
     layout = _Layout(len(vehicles))
     commands, at = layout.commands.unpack_from, layout.reply_at
-    reply = layout.reply.pack_into
+    reply, answered = layout.reply.pack_into, _SEQ.pack_into
     trusted = HoldCommand._trusted
-    read, write = os.eventfd_read, os.eventfd_write
+    write = os.eventfd_write
+    seq = 0
+
+    def sleep() -> None:
+        os.eventfd_read(wake_me)
 
     def answer() -> None:
         values: list[float] = [0]
@@ -452,7 +487,8 @@ def _loop(
     answer()
     conn.send_bytes(b"\0")  # built: the initial states are in the reply area
     while True:
-        read(wake_me)
+        seq += 1
+        _await(shm, layout.cseq_at, seq, sleep)
         c = commands(shm, 0)
         if c[0] != _STEP:  # told to stop: the run is over
             return
@@ -470,8 +506,10 @@ def _loop(
         except Exception as e:
             conn.send_bytes(_FAILED + _describe(-1, e))
             shm[at] = 1
+            answered(shm, layout.rseq_at, seq)
             write(wake_parent, 1)
             return
+        answered(shm, layout.rseq_at, seq)
         write(wake_parent, 1)
 
 

@@ -93,6 +93,16 @@ def test_workers_fly_the_same_bits_as_in_process(reference, n, workers):
     assert no_children_left()
 
 
+@pytest.mark.parametrize("spin_s", [0.0, 1e-6])
+def test_sides_that_sleep_on_their_eventfds_fly_the_same(reference, monkeypatch, spin_s):
+    """Without polling (a CPU that may reorder stores) or with almost none, every wait
+    ends asleep on the eventfd: the same bits, no wake-up lost."""
+    monkeypatch.setattr(workers_module, "SPIN_S", spin_s)  # the forked worker inherits it
+    res = run(chain(3), workers=2)
+    assert same(res.rows, reference[3].rows) and same(res.airframe, reference[3].airframe)
+    assert no_children_left()
+
+
 def test_turbulence_is_each_aircraft_s_own_in_a_worker_too():
     """Each FDM draws its own gusts (its own seed): stepped in another process they are the
     same."""
