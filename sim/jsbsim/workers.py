@@ -88,7 +88,7 @@ def idle_cpus() -> int:
     load average left idle, at least 1 (this process); a CPU counts when at least 3/4 of
     it was.  Processes in lockstep gain only from a CPU of their own: sharing one with
     other work, each waits for the other (docs/jsbsim.md: on this 2-core machine, 10
-    aircraft in 2 processes ran 1.1-1.25x as fast as in 1 with the other CPU idle, 0.7-0.9x
+    aircraft in 2 processes ran 1.3-1.4x as fast as in 1 with the other CPU idle, 0.4-0.9x
     with other work on it)."""
     cpus = usable_cpus()
     try:
