@@ -7,8 +7,11 @@ leader-before-follower order each scripted vehicle is sent its schedule and each
 :class:`~uavform.app.agent.FollowerAgent` its hold command, through the
 :class:`~uavform.autopilot.HoldingAutopilot` port — a follower sees its leader's state
 after the leader's command of this tick (:meth:`FleetClock.observe`); one log row per
-vehicle goes to ``sink``; then the clock ends the tick (:meth:`FleetClock.end` — lockstep:
-advance the simulated vehicles by δT).
+vehicle goes to ``sink`` — all of a tick's at once, with the clock's own tick log
+(``log_tick``, if it has one: lockstep JSBSim airframes) and the tick count, interrupts
+held meanwhile (:func:`~uavform.app.signals.hold_interrupts`: a run cut short by Ctrl-C
+or SIGTERM has logged and counted whole ticks); then the clock ends the tick
+(:meth:`FleetClock.end` — lockstep: advance the simulated vehicles by δT).
 
 The lockstep runner (:mod:`uavform.app.runner`) and the MAVLink runner
 (:mod:`uavform.app.mavlink_run`) are this loop with their clocks; the loop itself does no
@@ -24,6 +27,7 @@ from typing import Any, Protocol
 from uavform.app.agent import FollowerAgent
 from uavform.app.agent_stats import leader_row
 from uavform.app.plans import PlanBoard, setpoint_at
+from uavform.app.signals import hold_interrupts, release_interrupts
 from uavform.autopilot import HoldingAutopilot
 from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import Scenario
@@ -138,10 +142,14 @@ def run_fleet(
     setpoint_of: Callable[[str, float], FormationSetpoint | None] | None = getattr(
         clock, "setpoint", None
     )
+    #: a clock that logs something of its own each tick (lockstep: JSBSim airframes)
+    log_tick: Callable[[int], None] | None = getattr(clock, "log_tick", None)
     k = 0
     while k <= n_steps:
         k = clock.begin(k)
         t = k * dt
+        tick_rows: list[Row] = []
+        emit = tick_rows.append
         if not fleet.initial_states:  # the first tick: agents start from the vehicles' states
             initial = {vid: clock.observe(vid, False) for vid in order}
             for vid, f in follower_specs.items():
@@ -179,7 +187,7 @@ def run_fleet(
                 if vid in shaping:
                     cmd = shaped[vid] = shape(shaped[vid], cmd, shaping[vid], dt)
                 sat = _send(vid, veh, cmd)
-                sink(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
+                emit(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
                 continue
             lst = clock.observe(agent.leader, agent.leader in scripted)
             spec = agent.spec
@@ -194,9 +202,17 @@ def run_fleet(
             else:
                 cmd = agent.last[0]  # type: ignore[index]
             sat = _send(vid, veh, cmd)
-            sink(agent.record(t, st, lst, sp, dt, sat.any))
+            emit(agent.record(t, st, lst, sp, dt, sat.any))
         board.commit()
-        fleet.ticks_done = k + 1
+        hold_interrupts()  # the tick's rows, the clock's and the count together
+        try:
+            for row in tick_rows:
+                sink(row)
+            if log_tick is not None:
+                log_tick(k)
+            fleet.ticks_done = k + 1
+        finally:
+            release_interrupts()
         clock.end(k, k >= n_steps)
         if progress is not None and k % report_every == 0:
             progress(k / n_steps if n_steps else 1.0)

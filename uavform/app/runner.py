@@ -133,11 +133,15 @@ class LockstepClock:
         veh = self.vehicles[vid]
         return veh.reference_state() if reference else veh.latest_state()
 
-    def end(self, k: int, last: bool) -> None:
+    def log_tick(self, k: int) -> None:
+        """The JSBSim vehicles' airframe rows of tick ``k`` (the fleet loop calls it with
+        the tick's log rows)."""
         if self.airframe is not None:
             append = self.airframe.append
             for vid, veh in self._airframes:
                 append(veh.airframe_row(vid))
+
+    def end(self, k: int, last: bool) -> None:
         if not last:
             for veh in self._whole:
                 veh.advance()
