@@ -26,7 +26,9 @@ CFG = config.resolve("jsbsim/j3cub_c2_turns")
 BASE = config.load_dict(CFG)
 
 
-def scenario(n: int, duration_s: float = 60.0):
+def chain_data(n: int, duration_s: float = 60.0) -> dict:
+    """The scenario table of the chain: the config's scripted leader and n - 1 copies of its
+    follower, each behind the previous one (tests/sim/test_jsbsim_workers.py flies it too)."""
     data = copy.deepcopy(BASE)
     data["scenario"]["duration_s"] = duration_s
     leader, wing = data["vehicles"]
@@ -40,7 +42,11 @@ def scenario(n: int, duration_s: float = 60.0):
         f = copy.deepcopy(form)
         f["leader"], f["follower"] = ("leader" if i == 1 else f"w{i - 1}"), f"w{i}"
         data["formation"].append(f)
-    return config.scenario_from_dict(data, CFG.parent)
+    return data
+
+
+def scenario(n: int, duration_s: float = 60.0):
+    return config.scenario_from_dict(chain_data(n, duration_s), CFG.parent)
 
 
 def _cpu_s() -> float:

@@ -6,13 +6,13 @@ asserted.)"""
 
 from __future__ import annotations
 
-import copy
 import multiprocessing
 import os
 import signal
 
 import pytest
 
+from bench.bench_jsbsim import chain_data
 from sim.jsbsim import JsbsimVehicle, TrimError
 from sim.jsbsim import workers as workers_module
 from sim.jsbsim.workers import WorkerError, partition
@@ -25,32 +25,20 @@ from uavform.types import HoldCommand
 pytestmark = pytest.mark.jsbsim
 
 CFG = config.resolve("jsbsim/j3cub_c2_turns")
-BASE = config.load_dict(CFG)
 
 
 def chain(n: int, duration_s: float = 3.0, speeds=None, **wind: object):
     """The C2 chain of bench/bench_jsbsim.py: a scripted JSBSim leader and n - 1 JSBSim
     followers, each behind the previous one (``speeds``: initial speeds by id)."""
-    data = copy.deepcopy(BASE)
-    data["scenario"]["duration_s"] = duration_s
+    data = chain_data(n, duration_s)
     if wind:
         data["wind"] = dict(data.get("wind", {}), **wind)
-    leader, wing = data["vehicles"]
-    form = data["formation"][0]
-    data["vehicles"], data["formation"] = [leader], []
-    for i in range(1, n):
-        v = copy.deepcopy(wing)
-        v["id"] = f"w{i}"
-        v["initial"] = dict(v["initial"], north_m=70.7 * i, east_m=70.7 * i, alt_m=1000.0)
+    for v in data["vehicles"]:
         if speeds and v["id"] in speeds:  # below the J3Cub's stall: the trim fails
             v["initial"]["speed_mps"] = speeds[v["id"]]
             v["limits"] = dict(v["limits"], min_speed_mps=12.0)
             jsb = v.setdefault("jsbsim", {})
             jsb["limits"] = dict(jsb.get("limits", {}), min_airspeed_mps=12.0)
-        data["vehicles"].append(v)
-        f = copy.deepcopy(form)
-        f["leader"], f["follower"] = ("leader" if i == 1 else f"w{i - 1}"), f"w{i}"
-        data["formation"].append(f)
     return config.scenario_from_dict(data, CFG.parent)
 
 
