@@ -33,6 +33,7 @@ from typing import ClassVar
 
 from uavform.controllers.base import ExtendedInput, VelocityInput
 from uavform.errors import InvalidValueError
+from uavform.tecs import tecs_up_rate_mps2
 from uavform.types import (
     HoldCommand,
     Saturation,
@@ -60,6 +61,10 @@ class HoldMappingSettings:
     #: clipped to them before integration, so V_ref never runs ahead of the vehicle; 0 = off
     max_accel_mps2: float = 0.0
     max_decel_mps2: float = 0.0
+    #: ``max_accel_mps2`` holds at this speed and scales as 1/V with the measured speed
+    #: (TECS's up rate, :func:`uavform.tecs.tecs_up_rate_mps2`; a profile's
+    #: ``speed.rate_ref_mps``); 0 = a constant clip
+    accel_ref_mps: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -73,6 +78,7 @@ class HoldMappingSettings:
             "dead_time_s",
             "max_accel_mps2",
             "max_decel_mps2",
+            "accel_ref_mps",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
@@ -159,8 +165,12 @@ class HoldMapper:
         st = self.settings
         dt = self.dt_s
         a = a_in = output.speed_rate_mps2
-        if st.max_accel_mps2 > 0.0 and a > st.max_accel_mps2:
-            a = st.max_accel_mps2
+        a_max = st.max_accel_mps2
+        if a_max > 0.0:
+            if st.accel_ref_mps > 0.0:  # TECS's up rate at the speed flown
+                a_max = tecs_up_rate_mps2(own.speed_mps, a_max, st.accel_ref_mps)
+            if a > a_max:
+                a = a_max
         if st.max_decel_mps2 > 0.0 and a < -st.max_decel_mps2:
             a = -st.max_decel_mps2
         ref = memory.speed_ref_mps + a * dt

@@ -44,13 +44,15 @@ class EnergyModeFit:
     rms_error: float
     max_error: float
     samples: int
+    #: the speed the up rate holds at (it scales as 1/V about it); 0: constant rates
+    rate_ref_mps: float = 0.0
 
     def __post_init__(self) -> None:
         _validate(
             self,
             ("rate_up", "rate_down", "tau_s", "freq_rad_s"),
             (),
-            ("zero_gain", "rms_error", "max_error"),
+            ("zero_gain", "rms_error", "max_error", "rate_ref_mps"),
         )
         if not 0.0 < self.damping < 1.0:
             raise InvalidValueError("damping", self.damping, "within (0, 1)")
@@ -62,28 +64,37 @@ def pre_step_samples(record: StepRecord) -> int:
     return int(change[0]) if change.size else record.t_s.size
 
 
-def offset_response(p: Sequence[float], record: StepRecord) -> np.ndarray:
+def offset_response(
+    p: Sequence[float], record: StepRecord, rate_ref_mps: float = 0.0
+) -> np.ndarray:
     """simulate_energy_mode(record, *p) plus the record's trim offset (the mean of measured
     − model before the step): what the fit compares with the measurement."""
-    z = simulate_energy_mode(record.t_s, record.command, *p)
+    z = simulate_energy_mode(record.t_s, record.command, *p, rate_ref_mps=rate_ref_mps)
     n = pre_step_samples(record)
     return z + float(np.mean(record.response[:n] - z[:n]))
 
 
-def fit_energy_mode(records: StepRecord | Sequence[StepRecord]) -> EnergyModeFit:
-    """Least-squares (rate_up, rate_down, τ, ω, ζ, k) over speed step records."""
+def fit_energy_mode(
+    records: StepRecord | Sequence[StepRecord], rate_ref_mps: float = 0.0
+) -> EnergyModeFit:
+    """Least-squares (rate_up, rate_down, τ, ω, ζ, k) over speed step records; with
+    ``rate_ref_mps`` > 0 rate_up is the up rate at that speed, scaling as 1/V about it
+    (TECS's 0.5·STĖ_max / TAS: the power it may put into speed), rate_down constant (TECS's
+    below its cruise airspeed)."""
+    if not rate_ref_mps >= 0.0:
+        raise InvalidValueError("rate_ref_mps", rate_ref_mps, ">= 0 (0: constant rates)")
     recs = [records] if isinstance(records, StepRecord) else list(records)
     if not recs or any(r.channel is not Channel.SPEED for r in recs):
         raise InvalidValueError("records", len(recs), "one or more speed step records")
 
     def errors(p: np.ndarray) -> np.ndarray:
-        return np.concatenate([offset_response(p, r) - r.response for r in recs])
+        return np.concatenate([offset_response(p, r, rate_ref_mps) - r.response for r in recs])
 
     sol = least_squares(errors, _START, bounds=(_LOWER, _UPPER))
     e = errors(sol.x)
     up, down, tau, w, z, k = (float(x) for x in sol.x)
     rms, worst = float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(e)))
-    return EnergyModeFit(up, down, tau, w, z, k, rms, worst, int(e.size))
+    return EnergyModeFit(up, down, tau, w, z, k, rms, worst, int(e.size), rate_ref_mps)
 
 
 __all__ = ["EnergyModeFit", "fit_energy_mode", "offset_response", "pre_step_samples"]

@@ -14,7 +14,8 @@ as pure data and TOML text (no file I/O, no clock: ``created_utc`` is passed in)
     rate_up_mps2 = 1.5             # omitted: no limit identified (likewise every limit)
     rate_down_mps2 = 2.0
     rms_error_mps = 0.05
-    # mode_freq_rad_s, mode_damping, mode_zero_gain: a TECS-like channel (SpeedModel)
+    # mode_freq_rad_s, mode_damping, mode_zero_gain: a TECS-like channel (SpeedModel);
+    # rate_ref_mps: rate_up_mps2 holds at that speed, ∝ 1/V about it (TECS)
 
     [turn_rate]                    # ω̇ = (k·ω_c(t-d) - ω)/τ_ω, |ω| ≤ g·tan(bank_limit)/V
     tau_s = 0.6
@@ -55,6 +56,7 @@ from uavform.errors import InvalidValueError
 from uavform.identification import GRAVITY_MPS2, AltitudeFit, BankLimit, FirstOrderFit
 from uavform.identification_tecs import EnergyModeFit
 from uavform.models import HoldingParams
+from uavform.tecs import tecs_up_rate_mps2
 from uavform.types import VehicleLimits, require_finite
 
 FORMAT_VERSION = 1
@@ -93,9 +95,16 @@ class SpeedModel:
     mode_freq_rad_s: float | None = None  # ω
     mode_damping: float | None = None  # ζ
     mode_zero_gain: float | None = None  # k
+    #: the speed ``rate_up_mps2`` holds at, scaling as 1/V about it (TECS's up rate,
+    #: :mod:`uavform.tecs`); None: constant rates
+    rate_ref_mps: float | None = None
 
     def __post_init__(self) -> None:
-        _check(self, ("tau_s", "dead_time_s", "rms_error_mps"), ("rate_up_mps2", "rate_down_mps2"))
+        _check(
+            self,
+            ("tau_s", "dead_time_s", "rms_error_mps"),
+            ("rate_up_mps2", "rate_down_mps2", "rate_ref_mps"),
+        )
         if not self.gain > 0.0:
             raise InvalidValueError("gain", self.gain, "> 0")
         mode = (self.mode_freq_rad_s, self.mode_damping, self.mode_zero_gain)
@@ -126,13 +135,21 @@ class SpeedModel:
         rates = [r for r in (self.rate_up_mps2, self.rate_down_mps2) if r is not None]
         return step_mps / min(rates) if rates else 0.0
 
+    def rate_limits_mps2(self, speed_mps: float) -> tuple[float | None, float | None]:
+        """(up, down) at ``speed_mps``: the rates, the up rate scaled by rate_ref / V when
+        ``rate_ref_mps`` is set (:func:`uavform.tecs.tecs_up_rate_mps2`)."""
+        up, down = self.rate_up_mps2, self.rate_down_mps2
+        if self.rate_ref_mps is None or up is None:
+            return up, down
+        return tecs_up_rate_mps2(speed_mps, up, self.rate_ref_mps), down
+
     @classmethod
     def from_mode_fit(cls, fit: EnergyModeFit) -> SpeedModel:
         return cls(
             tau_s=fit.tau_s, dead_time_s=0.0, gain=1.0, rate_up_mps2=fit.rate_up,
             rate_down_mps2=fit.rate_down, rms_error_mps=fit.rms_error,
             mode_freq_rad_s=fit.freq_rad_s, mode_damping=fit.damping,
-            mode_zero_gain=fit.zero_gain,
+            mode_zero_gain=fit.zero_gain, rate_ref_mps=fit.rate_ref_mps or None,
         )  # fmt: skip
 
     @classmethod

@@ -11,6 +11,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from uavform.tecs import tecs_up_rate_mps2
+
 
 def _switches(t: np.ndarray, u: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:
     """Start times and values of the delayed zero-order-hold command u(t - d)."""
@@ -115,9 +117,13 @@ def simulate_altitude(t, h_c, d, tau_a, tau_b, climb=math.inf, sink=math.inf) ->
     return _evaluate(t, [p[0] for p in pieces], piece, (targets[0], 0.0))
 
 
-def simulate_energy_mode(t, u, rate_up, rate_down, tau, freq, damping, zero_gain) -> np.ndarray:
+def simulate_energy_mode(
+    t, u, rate_up, rate_down, tau, freq, damping, zero_gain, *, rate_ref_mps: float = 0.0
+) -> np.ndarray:
     """y(t) of a TECS-like speed channel: the command u (a zero-order hold on the grid
-    ``t``: u[i] from t[i] on) slews at ≤ rate_up / rate_down into the demand d, and y = G(s)·d with
+    ``t``: u[i] from t[i] on) slews at ≤ rate_up / rate_down into the demand d (with
+    ``rate_ref_mps`` > 0: rate_up at that speed, ∝ 1/y as TECS's, :mod:`uavform.tecs`;
+    rate_down constant, TECS's below its cruise airspeed), and y = G(s)·d with
     G = (k s²/ω² + 1) / ((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (k = ``zero_gain``, ω = ``freq``,
     ζ = ``damping``): most of a step at once, a dip as the energy is traded back, a slow
     rest (ArduPlane's TECS; sim/sitl PlantParams).  y(t0) = u(t0), settled; d is exact at
@@ -142,7 +148,8 @@ def simulate_energy_mode(t, u, rate_up, rate_down, tau, freq, damping, zero_gain
     for i in range(1, t.size):
         h = float(t[i] - t[i - 1])
         # the command held over the interval is its value at the interval's start
-        nxt = dem + min(max(u[i - 1] - u[0] - dem, -rate_down * h), rate_up * h)
+        up = tecs_up_rate_mps2(float(y[i - 1]), rate_up, rate_ref_mps)
+        nxt = dem + min(max(u[i - 1] - u[0] - dem, -rate_down * h), up * h)
         key = round(h, 9)
         if key not in steps:
             e = linalg.expm(m * h)

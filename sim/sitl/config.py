@@ -29,7 +29,8 @@ class PlantParams:
     Roll: demand → ``dead_time_s`` → 2nd-order mode (damped frequency ``roll_freq_hz``,
     damping ``roll_damping``: overshoot exp(-πζ/√(1-ζ²)) ≈ 18 % at 0.48); turn rate
     ω = ``turn_gain`` · g·tan φ / V.  Airspeed: the demand (EAS) is rate-limited at
-    +``speed_rate_up_mps2`` / −``speed_rate_down_mps2`` (TECS), followed by a short lag;
+    +``speed_rate_up_mps2`` / −``speed_rate_down_mps2`` at ``speed_rate_ref_mps`` (TECS, with
+    AP_TECS's airspeed dependence about it), followed by a short lag;
     true airspeed = ``eas2tas`` · EAS.
     """
 
@@ -63,6 +64,12 @@ class PlantParams:
     #: limit and lag alone: 0.64-0.72).  ``speed_mode_freq_rad_s`` 0: no mode (the lag only).
     speed_rate_up_mps2: float = 1.28
     speed_rate_down_mps2: float = 0.77
+    #: the EAS those two rates hold at; about it they follow AP_TECS's airspeed dependence
+    #: (:func:`uavform.tecs.tecs_speed_rate_limits_mps2`: up ∝ 1/V; down constant to the
+    #: cruise airspeed, then linear to ``tecs_sink_max_over_min`` · cruise / max times it at
+    #: the maximum airspeed).  0: constant rates.
+    speed_rate_ref_mps: float = 20.0
+    tecs_sink_max_over_min: float = 2.5  # TECS_SINK_MAX / TECS_SINK_MIN (plane.parm: 5 / 2)
     speed_lag_s: float = 0.21
     speed_mode_freq_rad_s: float = 0.76
     speed_mode_damping: float = 0.5
@@ -75,7 +82,10 @@ class PlantParams:
     takeoff_dist_m: float = 200.0  # TKOFF_DIST: loiter point ahead of the launch point
     rtl_alt_m: float = 100.0  # ALT_HOLD_RTL
     launch_accel_mps2: float = 3.0
-    cruise_airspeed_mps: float | None = None  # AIRSPEED_CRUISE; None: middle of the limits
+    #: AIRSPEED_CRUISE (plane.parm: 22), within the vehicle's limits: flown outside GUIDED,
+    #: and the knee of TECS's deceleration limit (``speed_rate_ref_mps``); None: the middle
+    #: of the limits
+    cruise_airspeed_mps: float | None = 22.0
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -105,6 +115,7 @@ class PlantParams:
             "side_force_per_s",
             "speed_mode_freq_rad_s",
             "speed_mode_zero_gain",
+            "speed_rate_ref_mps",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
@@ -114,6 +125,12 @@ class PlantParams:
             raise InvalidValueError("speed_mode_damping", self.speed_mode_damping, "within (0, 1)")
         if not 0.0 < self.yaw_damping < 1.0:
             raise InvalidValueError("yaw_damping", self.yaw_damping, "within (0, 1)")
+        if not self.tecs_sink_max_over_min >= 1.0:
+            raise InvalidValueError(
+                "tecs_sink_max_over_min",
+                self.tecs_sink_max_over_min,
+                ">= 1 (TECS_SINK_MAX ≥ TECS_SINK_MIN)",
+            )
         if not self.roll_limit_rad < math.radians(80.0):
             raise InvalidValueError("roll_limit_rad", self.roll_limit_rad, "< 80° (1.396 rad)")
 
@@ -125,6 +142,7 @@ class PlantParams:
             turn_gain=1.0,
             speed_rate_up_mps2=1e6,
             speed_rate_down_mps2=1e6,
+            speed_rate_ref_mps=0.0,
             speed_lag_s=0.0,
             speed_mode_freq_rad_s=0.0,
             eas2tas=1.0,
@@ -320,6 +338,7 @@ def _idealise(p: PlantParams) -> PlantParams:
         turn_gain=ideal.turn_gain,
         speed_rate_up_mps2=ideal.speed_rate_up_mps2,
         speed_rate_down_mps2=ideal.speed_rate_down_mps2,
+        speed_rate_ref_mps=ideal.speed_rate_ref_mps,
         speed_lag_s=ideal.speed_lag_s,
         speed_mode_freq_rad_s=ideal.speed_mode_freq_rad_s,
         eas2tas=ideal.eas2tas,

@@ -7,10 +7,11 @@ channel").
 
 Each change of the speed command with no altitude step and no max-rate turn within 18 s
 after it is one window (3 s before to 18 s after).  The model, on ground speed: the command
-slews at +up / −down, then passes (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)); fitted
-over every window at once by :func:`uavform.identification_tecs.fit_energy_mode` (what
-``uavform identify`` fits on its own speed steps).  Prints the parameters (the rates also as EAS
-at the plant's EAS2TAS) and the RMS per file; ``--png`` plots measured against fitted.
+slews at +up (at the plant's reference speed, ∝ 1/V: TECS's) / −down, then passes
+(k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)); fitted over every window at once by
+:func:`uavform.identification_tecs.fit_energy_mode` (what ``uavform identify`` fits on its
+own speed steps).  Prints the parameters (the rates also as EAS at the plant's EAS2TAS)
+and the RMS per file; ``--png`` plots measured against fitted.
 """
 
 from __future__ import annotations
@@ -56,14 +57,24 @@ def params(f: EnergyModeFit) -> tuple[float, ...]:
     return (f.rate_up, f.rate_down, f.tau_s, f.freq_rad_s, f.damping, f.zero_gain)
 
 
+def rate_ref_ground_mps() -> float:
+    """The ground speed (no wind) of the plant's reference EAS for its rates: the up rate is
+    fitted there, ∝ 1/V about it (PlantParams.speed_rate_ref_mps, uavform.tecs)."""
+    plant = PlantParams()
+    return plant.speed_rate_ref_mps * plant.eas2tas
+
+
 def fit(recs: list[StepRecord]) -> tuple[tuple[float, ...], dict[str, float]]:
     """(parameters in NAMES order, RMS per source file): :func:`fit_energy_mode`."""
     if not recs:
         raise InvalidValueError("steps.csv", "no speed step", "a run with speed steps")
-    p = params(fit_energy_mode(recs))
+    ref = rate_ref_ground_mps()
+    p = params(fit_energy_mode(recs, ref))
     rms = {}
     for src in dict.fromkeys(r.label for r in recs):
-        e = np.concatenate([offset_response(p, r) - r.response for r in recs if r.label == src])
+        e = np.concatenate(
+            [offset_response(p, r, ref) - r.response for r in recs if r.label == src]
+        )
         rms[src] = float(np.sqrt(np.mean(e * e)))
     return p, rms
 
@@ -78,7 +89,7 @@ def plot(p: tuple[float, ...], wins: list[StepRecord], path: Path) -> None:
     for ax, w in zip(axs[0], wins, strict=True):
         ax.plot(w.t_s, w.command, color="0.6", lw=0.8, drawstyle="steps-post")
         ax.plot(w.t_s, w.response, lw=1.2, label="measured")
-        ax.plot(w.t_s, offset_response(p, w), "--", lw=1.2, label="fitted")
+        ax.plot(w.t_s, offset_response(p, w, rate_ref_ground_mps()), "--", lw=1.2, label="fitted")
         ax.set_xlabel("t [s]", fontsize="small")
         ax.tick_params(labelsize="small")
         ax.grid(True)
@@ -104,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(wins)} speed steps")
     for name, x in zip(NAMES, p, strict=True):
         print(f"  {name:12s} {x:.3f}")
-    print(f"  as EAS at EAS2TAS {eas2tas:g}: up {p[0] / eas2tas:.3f}, down {p[1] / eas2tas:.3f}")
+    print(
+        f"  as EAS at EAS2TAS {eas2tas:g}: up {p[0] / eas2tas:.3f} (at {rate_ref_ground_mps():g}"
+        f" m/s of ground speed, ∝ 1/V), down {p[1] / eas2tas:.3f}"
+    )
     for src, r in rms.items():
         print(f"  RMS {r:.3f} m/s  {src}")
     if args.png is not None:

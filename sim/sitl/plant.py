@@ -8,7 +8,8 @@ what happens after that, in two flavours:
 * **realistic** (ArduPlane-like, :class:`~sim.sitl.config.PlantParams` defaults measured
   on ArduPlane SITL): φ_d passes a dead time, then a lightly damped 2nd-order roll mode φ̈
   = ω_n²(φ_d(t-T) - φ) - 2ζω_n φ̇; the turn rate is ω = K·g·tan φ / V_tas; the airspeed
-  demand is rate-limited (+1.28 / −0.77 m/s², TECS), then followed through TECS's energy
+  demand is rate-limited (+1.28 / −0.77 m/s² at 20 m/s, TECS, with AP_TECS's airspeed
+  dependence: :mod:`uavform.tecs`), then followed through TECS's energy
   exchange (a short lag and a lightly damped ~0.12 Hz mode with a pair of zeros: a fast
   rise, a dip, a slow tail; fitted to real ArduPlane SITL), and V_tas = EAS2TAS · EAS. As
   on ArduPlane SITL the roll rate is capped (``roll_rate_max_rad_s``) and the airframe
@@ -35,6 +36,7 @@ import scipy.linalg
 from sim.sitl.config import PlantParams
 from uavform.errors import InvalidValueError
 from uavform.models import HoldingParams, altitude_transition
+from uavform.tecs import tecs_speed_rate_limits_mps2
 from uavform.types import VehicleLimits, VehicleState, require_finite, wrap_pi
 
 GRAVITY_MPS2 = 9.80665
@@ -112,11 +114,20 @@ def speed_mode_transition(
     )
 
 
+def cruise_airspeed_mps(plant: PlantParams, limits: VehicleLimits) -> float:
+    """AIRSPEED_CRUISE (``plant.cruise_airspeed_mps``) within the limits; None: their middle."""
+    cruise = plant.cruise_airspeed_mps
+    if cruise is None:
+        return 0.5 * (limits.min_speed_mps + limits.max_speed_mps)
+    return min(max(cruise, limits.min_speed_mps), limits.max_speed_mps)
+
+
 class PlaneAirframe:
     """Pure step of the plane's response; holds only settings (see module doc)."""
 
     __slots__ = (
         "_alt",
+        "_cruise_eas",
         "_delay_n",
         "_eas2tas",
         "_roll_g",
@@ -167,6 +178,7 @@ class PlaneAirframe:
         self._speed_mode = speed_mode_transition(plant, dt_s) if realistic else None
         self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
         self._alt = altitude_transition(params, dt_s)  # (4.3), the one implementation
+        self._cruise_eas = cruise_airspeed_mps(plant, limits)
 
     @property
     def eas2tas(self) -> float:
@@ -201,11 +213,20 @@ class PlaneAirframe:
         p = self.plant
         lim = self.limits
         roll_cmd = min(max(d.roll_rad, -p.roll_limit_rad), p.roll_limit_rad)
-        # airspeed: TECS rate limit on the demand, then a lag
+        # airspeed: TECS rate limit on the demand (at the airspeed flown), then a lag
         target = min(max(d.eas_mps, lim.min_speed_mps), lim.max_speed_mps)
         dem = s.eas_demand_mps
         if self.realistic:
-            dem += min(max(target - dem, -p.speed_rate_down_mps2 * dt), p.speed_rate_up_mps2 * dt)
+            up, down = tecs_speed_rate_limits_mps2(
+                s.eas_mps,
+                p.speed_rate_up_mps2,
+                p.speed_rate_down_mps2,
+                p.speed_rate_ref_mps,
+                self._cruise_eas,
+                lim.max_speed_mps,
+                p.tecs_sink_max_over_min,
+            )
+            dem += min(max(target - dem, -down * dt), up * dt)
         else:
             dem = target
         mode, dem_mode = s.speed_mode, dem

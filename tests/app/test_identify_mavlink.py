@@ -261,7 +261,7 @@ def test_ideal_sitl_plane_is_identified_as_configured(tmp_path, capsys):
 @pytest.mark.slow
 def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
     """The ArduPlane-like SITL (sim/sitl/config.py PlantParams: roll dead time 0.23 s and a
-    0.8 Hz, ζ 0.48 roll mode, airframe turn gain 0.75, TECS +1.3/−0.76 m/s² on EAS and its
+    0.8 Hz, ζ 0.48 roll mode, airframe turn gain 0.75, TECS +1.28/−0.77 m/s² on EAS and its
     energy mode, EAS2TAS 1.07, LIM_ROLL 45°) through the adapters of ``simulate --via
     mavlink`` (turn hold for k = 0.75, ground-speed commands turned into airspeed).
     Measured: the speed channel TECS-like, the plant's numbers (:func:`assert_tecs_recovered`;
@@ -284,15 +284,21 @@ def test_realistic_sitl_plane_is_identified(tmp_path, capsys):
 def assert_tecs_recovered(p) -> None:
     """The speed channel is identified TECS-like (the profile's mode_* keys) with about
     the plant's own numbers (sim/sitl PlantParams; rates on ground speed, EAS2TAS 1.07):
-    rates and ζ within 6 %, ω within 3 %, k within 5 %, τ within 0.05 s.  Measured with
-    these tests' 10 s holds (the return step comes before the slow tail is done): +1.40 /
-    −0.784 m/s² (the plant's 1.37 / 0.824), τ 0.204 s, ω 0.758 rad/s, ζ 0.483, k 2.20,
-    RMS 0.13 m/s (its first-order fit τ 3.55 s, RMS 0.55); with the default 20 s holds
-    (configs/profiles/arduplane_sitl.toml): 1.37 / 0.822, 0.222 s, 0.761, 0.499, 2.21,
+    rates and ζ within 6 %, ω within 3 %, k within 5 %, τ within 0.05 s; the up rate at the
+    trim speed, ∝ 1/V about it as the plant's (TECS's).  Measured with these tests' 10 s
+    holds (the return step comes before the slow tail is done): +1.50 / −0.784 m/s² (the
+    plant's 1.47 at 20 m/s of ground speed / 0.824), τ 0.204 s, ω 0.758 rad/s, ζ 0.482,
+    k 2.19, RMS 0.13 m/s (its first-order fit τ 3.55 s, RMS 0.55); with the default 20 s
+    holds (configs/profiles/arduplane_sitl.toml): 1.46 / 0.823, 0.222 s, 0.761, 0.499, 2.21,
     RMS 0.006 m/s."""
     plant, s = PlantParams(), p.speed
     assert s.has_mode and s.dead_time_s == 0.0 and s.gain == 1.0
-    assert s.rate_up_mps2 == pytest.approx(plant.speed_rate_up_mps2 * plant.eas2tas, rel=0.06)
+    # the up rate is TECS's power: fitted at the trim (ground) speed, the plant's at its
+    # reference EAS, ∝ 1/V (uavform.tecs), in the same units
+    assert s.rate_ref_mps == p.trim_speed_mps
+    ref_ground = plant.speed_rate_ref_mps * plant.eas2tas
+    up_at_trim = plant.speed_rate_up_mps2 * plant.eas2tas * ref_ground / p.trim_speed_mps
+    assert s.rate_up_mps2 == pytest.approx(up_at_trim, rel=0.06)
     assert s.rate_down_mps2 == pytest.approx(plant.speed_rate_down_mps2 * plant.eas2tas, rel=0.06)
     assert s.tau_s == pytest.approx(plant.speed_lag_s, abs=0.05)
     assert s.mode_freq_rad_s == pytest.approx(plant.speed_mode_freq_rad_s, rel=0.03)
@@ -485,8 +491,8 @@ def external():
         sitl.stop()
 
 
-#: its GUIDED loiter: AIRSPEED_CRUISE (the middle of 12-35 m/s) × EAS2TAS, at 150 m
-EXT_TRIM_MPS = round(0.5 * (12.0 + 35.0) * 1.07, 1)
+#: its GUIDED loiter: AIRSPEED_CRUISE (PlantParams: plane.parm's 22 m/s) × EAS2TAS, at 150 m
+EXT_TRIM_MPS = round(PlantParams().cruise_airspeed_mps * PlantParams().eas2tas, 1)
 
 
 @pytest.mark.mavlink
@@ -508,8 +514,9 @@ def test_external_autopilot_interrupted_is_left_in_loiter(tmp_path, external):
             p.kill()
     assert p.returncode == 130, err
     # the trim is what the vehicle flew when the test began, to 0.1 m/s and 1 m: its GUIDED
-    # loiter's speed, 24.7-25.1 m/s (the TECS mode's slow tail after the climb-out; the exact
-    # string "trim 25.1 m/s" failed a clean CI run); not the config's 20 m/s at 900 m
+    # loiter's speed, 23.5 m/s (the TECS mode's slow tail after the climb-out may leave it
+    # off by tenths; the exact string "trim 25.1 m/s" of the old 23.5 m/s cruise failed a
+    # clean CI run); not the config's 20 m/s at 900 m
     trims = [re.search(r"realtime clock.*; trim ([\d.]+) m/s at ([\d.-]+) m;", x) for x in lines]
     (speed, alt), = [tuple(map(float, m.groups())) for m in trims if m]  # fmt: skip
     assert abs(speed - EXT_TRIM_MPS) <= 0.8 and abs(alt - 150.0) <= 2.0, (speed, alt)

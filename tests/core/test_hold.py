@@ -75,6 +75,28 @@ def test_speed_rate_limits_keep_the_integrator_with_the_vehicle():
     assert mem.speed_ref_mps == pytest.approx(20.09) and not sat.speed  # within: untouched
 
 
+def test_the_acceleration_clip_scales_as_tecs_up_rate_with_the_speed_flown():
+    """With ``accel_ref_mps`` the clip is max_accel_mps2 · ref / V at the measured speed
+    (TECS's 0.5·STĖ_max / TAS); the deceleration clip stays constant; 0 is the constant clip
+    exactly."""
+    st = HoldMappingSettings(max_accel_mps2=1.2, max_decel_mps2=0.8, accel_ref_mps=20.0)
+    m = HoldMapper(LIM, 0.1, st)
+    for v in (14.0, 20.0, 30.0):
+        mem = m.reset(state(v=v))
+        _, up, sat = m.map(ExtendedInput(5.0, 0.0), state(v=v), 100.0, mem)
+        assert (up.speed_ref_mps - v) / 0.1 == pytest.approx(1.2 * 20.0 / v, rel=1e-9)
+        assert sat.speed
+        _, down, _ = m.map(ExtendedInput(-5.0, 0.0), state(v=v), 100.0, mem)
+        assert (down.speed_ref_mps - v) / 0.1 == pytest.approx(-0.8, rel=1e-9)
+    const = HoldMapper(LIM, 0.1, HoldMappingSettings(max_accel_mps2=1.2, max_decel_mps2=0.8))
+    mem = const.reset(state(v=30.0))
+    assert const.map(ExtendedInput(5.0, 0.0), state(v=30.0), 100.0, mem)[1].speed_ref_mps == (
+        30.0 + 1.2 * 0.1
+    )
+    with pytest.raises(InvalidValueError, match="accel_ref_mps"):
+        HoldMappingSettings(accel_ref_mps=-1.0)
+
+
 def test_a_non_finite_command_is_refused_naming_the_field():
     """The command is built without re-validation when finite; a NaN still raises its own
     error."""

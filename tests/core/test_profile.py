@@ -30,7 +30,7 @@ FULL = VehicleProfile(
     created_utc="2025-06-01T12:00:00Z",
     speed=SpeedModel(
         tau_s=2.1, dead_time_s=0.1, gain=1.01, rate_up_mps2=1.5, rate_down_mps2=2.0,
-        rms_error_mps=0.05,
+        rms_error_mps=0.05, rate_ref_mps=22.0,
     ),
     turn_rate=TurnRateModel(
         tau_s=0.6, dead_time_s=0.25, gain=0.75, rms_error_rad_s=0.004, bank_limit_rad=0.61
@@ -66,6 +66,7 @@ BAD = {
     "speed.rate_up_mps2": 0.0,
     "speed.rate_down_mps2": -2.0,
     "speed.rms_error_mps": -0.01,
+    "speed.rate_ref_mps": 0.0,
     "turn_rate.tau_s": math.nan,
     "turn_rate.dead_time_s": -0.2,
     "turn_rate.gain": 2.5,  # HoldingParams allows (0, 2]
@@ -150,7 +151,8 @@ def test_missing_required_key_names_it(key):
 @pytest.mark.parametrize(
     "key",
     ["format_version", "trim_speed_mps", "min_speed_mps", "max_speed_mps",
-     "speed.rate_up_mps2", "speed.rate_down_mps2", "turn_rate.bank_limit_rad",
+     "speed.rate_up_mps2", "speed.rate_down_mps2", "speed.rate_ref_mps",
+     "turn_rate.bank_limit_rad",
      "altitude.max_climb_rate_mps", "altitude.max_sink_rate_mps"],
 )  # fmt: skip
 def test_optional_keys_may_be_omitted(key):
@@ -324,3 +326,14 @@ def test_a_tecs_like_speed_channel_round_trips_and_is_checked():
     with pytest.raises(InvalidValueError) as err:  # the mode needs its rates
         from_dict(set_key(to_dict(TECS), "speed.rate_down_mps2", KeyError))
     assert err.value.field == "speed.rate_down_mps2"
+
+
+def test_the_up_rate_scales_about_its_reference_speed():
+    """``rate_ref_mps``: rate_up_mps2 holds there, ∝ 1/V about it (TECS); the down rate and
+    a profile without it are constant."""
+    sp = FULL.speed
+    assert sp.rate_limits_mps2(22.0) == (1.5, 2.0)
+    up, down = sp.rate_limits_mps2(11.0)
+    assert up == pytest.approx(3.0) and down == 2.0
+    assert dataclasses.replace(sp, rate_ref_mps=None).rate_limits_mps2(11.0) == (1.5, 2.0)
+    assert dataclasses.replace(sp, rate_up_mps2=None).rate_limits_mps2(11.0) == (None, 2.0)

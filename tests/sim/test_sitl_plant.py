@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from sim.sitl.config import PlantParams
-from sim.sitl.plant import GRAVITY_MPS2, PlaneAirframe, PlaneDemand, overshoot_for_damping
+from sim.sitl.plant import (
+    GRAVITY_MPS2,
+    PlaneAirframe,
+    PlaneDemand,
+    cruise_airspeed_mps,
+    overshoot_for_damping,
+)
 from uavform.models import HoldingParams
 from uavform.types import VehicleLimits
 
@@ -76,8 +82,8 @@ def test_roll_mode_discretisation_matches_fine_integration() -> None:
 
 
 def test_airspeed_demand_is_rate_limited_up_and_down() -> None:
-    p = PlantParams()
-    af = _realistic()
+    p = PlantParams(speed_rate_ref_mps=0.0)  # constant rates
+    af = _realistic(speed_rate_ref_mps=0.0)
     s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
     s, traj = _run(af, s, PlaneDemand(0.0, 28.0, 100.0), 3.0)
     # the demand ramps at the TECS rate (a rate limit, not a lag)
@@ -87,6 +93,40 @@ def test_airspeed_demand_is_rate_limited_up_and_down() -> None:
     assert s.speed_mode == pytest.approx((0.0, 0.0), abs=1e-3)  # the mode dies out in trim
     s, traj = _run(af, s, PlaneDemand(0.0, 20.0, 100.0), 2.0)
     assert traj[-1].eas_demand_mps == pytest.approx(28.0 - p.speed_rate_down_mps2 * 2.0, abs=1e-9)
+
+
+def test_airspeed_demand_slews_at_the_tecs_rates_of_the_airspeed_flown() -> None:
+    """Each step's demand increment is AP_TECS's limit at that step's airspeed
+    (uavform.tecs): the rise from 20 to 28 m/s slows as 1/V, the fall from 28 m/s starts
+    faster than the cruise rate (above the cruise airspeed, AIRSPEED_CRUISE 22 m/s)."""
+    from uavform.tecs import tecs_speed_rate_limits_mps2
+
+    p = PlantParams()
+    af = _realistic()
+    s = af.initial(0.0, 0.0, 100.0, 0.0, 20.0)
+    cruise = cruise_airspeed_mps(p, LIM)
+    assert cruise == 22.0
+    for target in (28.0, 14.0):
+        slews = []
+        for _ in range(1500):
+            nxt = af.step(s, PlaneDemand(0.0, target, 100.0))
+            up, down = tecs_speed_rate_limits_mps2(
+                s.eas_mps, p.speed_rate_up_mps2, p.speed_rate_down_mps2,
+                p.speed_rate_ref_mps, cruise, LIM.max_speed_mps, p.tecs_sink_max_over_min,
+            )  # fmt: skip
+            rate = (nxt.eas_demand_mps - s.eas_demand_mps) / DT
+            if abs(target - nxt.eas_demand_mps) > 1e-9:  # still slewing
+                slews.append((s.eas_mps, rate, up if target > s.eas_demand_mps else -down))
+            s = nxt
+        assert len(slews) > 100
+        assert max(abs(r - want) for _, r, want in slews) < 1e-9
+        if target > 20.0:  # up: slower at the higher airspeed, 1/V exactly
+            v0, r0, _ = slews[0]
+            v1, r1, _ = slews[-1]
+            assert r1 * v1 == pytest.approx(r0 * v0, rel=1e-9) and r1 < 0.85 * r0
+        else:  # down from 28 m/s: faster than the cruise rate until below the cruise speed
+            assert -slews[0][1] > 1.2 * p.speed_rate_down_mps2
+            assert -slews[-1][1] == pytest.approx(p.speed_rate_down_mps2, rel=1e-9)
 
 
 def test_tecs_energy_mode_is_its_transfer_function() -> None:

@@ -94,6 +94,8 @@ def _hold_settings(
     }
     if sp.rate_up_mps2 is not None:
         base["max_accel_mps2"] = sp.rate_up_mps2
+        if sp.rate_ref_mps is not None:  # TECS's up rate: ∝ 1/V about the profile's speed
+            base["accel_ref_mps"] = sp.rate_ref_mps
     if sp.rate_down_mps2 is not None:
         base["max_decel_mps2"] = sp.rate_down_mps2
     return build(HoldMappingSettings, {**base, **rest}, path)

@@ -361,7 +361,11 @@ def identify_vehicle(
     )
     by = {c: [r for r in records if r.channel is c] for c in Channel}
     speed = fit_first_order(by[Channel.SPEED], rate_limits=True)
-    mode = fit_energy_mode(by[Channel.SPEED]) if speed.rms_error > MODE_CLAIM_FLOOR_MPS else None
+    # TECS's up rate is a power (0.5·STĖ_max / TAS): fitted at the trim speed, ∝ 1/V about it
+    ref = max(trim.speed_mps, 0.0)
+    mode = (
+        fit_energy_mode(by[Channel.SPEED], ref) if speed.rms_error > MODE_CLAIM_FLOOR_MPS else None
+    )
     tecs = (
         mode is not None
         and mode.rms_error * MODE_CLAIM_RATIO < speed.rms_error
@@ -406,7 +410,7 @@ def model_response(profile: VehicleProfile, record: StepRecord) -> np.ndarray:
         s = profile.speed  # anchored at its trim before the step, as fitted
         return offset_response(
             (s.rate_up_mps2, s.rate_down_mps2, s.tau_s, s.mode_freq_rad_s, s.mode_damping,
-             s.mode_zero_gain), record,
+             s.mode_zero_gain), record, s.rate_ref_mps or 0.0,
         )  # fmt: skip
     else:
         s, w = profile.speed, profile.turn_rate

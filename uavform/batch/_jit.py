@@ -1,12 +1,13 @@
 """numba's compile cache for the batch kernel, keyed by every source file it compiles.
 
 numba re-validates a cached function against its *own* file only: the kernel, which
-compiles in the formulas of ``formulas.py`` and scalar functions of ``_formation.py`` and
-``kinematics.py``, would keep running stale code after any of those changed.  So the cache
-lives in a directory named by a hash of all of them (:data:`SOURCES`): a change anywhere
-is a new directory, compiled afresh.  The directory is the first writable of
-``$NUMBA_CACHE_DIR``, the package's ``__pycache__``, ``~/.cache/uavform`` and the system
-temporary directory; with none writable, nothing is cached (every process compiles).
+compiles in the formulas of ``formulas.py`` and scalar functions of ``_formation.py``,
+``kinematics.py`` and ``tecs.py``, would keep running stale code after any of those
+changed.  So the cache lives in a directory named by a hash of all of them
+(:data:`SOURCES`): a change anywhere is a new directory, compiled afresh.  The directory is
+the first writable of ``$NUMBA_CACHE_DIR``, the package's ``__pycache__``,
+``~/.cache/uavform`` and the system temporary directory; with none writable, nothing is
+cached (every process compiles).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from numba import njit
 _PKG = Path(__file__).resolve().parent.parent
 #: the files (under uavform/) whose functions the kernel compiles
 SOURCES = ("batch/_jit.py", "batch/kernel.py", "batch/formulas.py",
-           "controllers/_formation.py", "kinematics.py")  # fmt: skip
+           "controllers/_formation.py", "kinematics.py", "tecs.py")  # fmt: skip
 
 
 def sources_hash() -> str:

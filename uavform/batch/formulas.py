@@ -16,6 +16,7 @@ from uavform.controllers._formation import s_terms_sc as _s_terms_sc
 from uavform.controllers._formation import sliding_terms_sc as _sliding_terms_sc
 from uavform.controllers._formation import vk_squared_term_sc as _vk_squared_term_sc
 from uavform.kinematics import arc_displacement
+from uavform.tecs import tecs_up_rate_mps2 as _tecs_up_rate_mps2
 
 TWO_PI = 2.0 * math.pi
 
@@ -27,6 +28,7 @@ g_solve_sc = jit(_g_solve_sc)  # u = g⁻¹(·) w of (4.12)
 s_terms_sc = jit(_s_terms_sc)  # S of (4.13)
 sliding_terms_sc = jit(_sliding_terms_sc)  # T of (4.21)
 vk_squared_term_sc = jit(_vk_squared_term_sc)  # the V_k² term of (4.30)
+tecs_up_rate_mps2 = jit(_tecs_up_rate_mps2)  # the hold mapping's TECS up-rate clip
 
 
 @jit

@@ -34,6 +34,7 @@ from uavform.batch.formulas import (
     sliding_terms_sc,
     step_position,
     switch,
+    tecs_up_rate_mps2,
     toward,
     vk_squared_term_sc,
     wrap_pi,
@@ -74,7 +75,8 @@ FP_GOV = 36  # 1.0: the reference governor (uavform.governor) is on
 FP_GOV_LMAX, FP_GOV_BMAX = 37, 38
 FP_GOV_RR, FP_GOV_RA, FP_GOV_BR, FP_GOV_BA = 39, 40, 41, 42
 FP_C3_LEAD = 43  # 1.0: C3's leader_terms = estimated (robust.LeaderTerms)
-N_FP = 44
+FP_H_ACC_REF = 44  # hold mapping: the speed FP_H_ACC holds at (∝ 1/V; 0: constant)
+N_FP = 45
 #: predictor quadrature (one sub-interval, 3 nodes): ppar[r, f, node, (w·h, s, a, b)]
 N_PNODES = 3
 
@@ -433,8 +435,12 @@ def _update(r, f, t, obs, lobs, q, p, pnodes, hold, last, infl, iidx, trk, gov, 
     # the hold mapping (uavform.hold.HoldMapper.map, ExtendedInput)
     vmin, vmax, wmax = p[VP_VMIN], p[VP_VMAX], p[VP_WMAX]
     a = u1
-    if q[FP_H_ACC] > 0.0 and a > q[FP_H_ACC]:
-        a = q[FP_H_ACC]
+    a_max = q[FP_H_ACC]
+    if a_max > 0.0:
+        if q[FP_H_ACC_REF] > 0.0:  # TECS's up rate at the speed flown
+            a_max = tecs_up_rate_mps2(sv, a_max, q[FP_H_ACC_REF])
+        if a > a_max:
+            a = a_max
     if q[FP_H_DEC] > 0.0 and a < -q[FP_H_DEC]:
         a = -q[FP_H_DEC]
     rate_clipped = a != u1

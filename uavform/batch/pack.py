@@ -205,6 +205,7 @@ def _pack_follower(f: Any, s: Scenario, q: Any, pnodes: Any) -> None:
     q[K.FP_H_KV], q[K.FP_H_KW] = hold.speed_gain, hold.turn_rate_gain
     q[K.FP_H_FILT], q[K.FP_H_BLEED] = hold.turn_filter_s, hold.speed_ref_bleed_s
     q[K.FP_H_ACC], q[K.FP_H_DEC] = hold.max_accel_mps2, hold.max_decel_mps2
+    q[K.FP_H_ACC_REF] = hold.accel_ref_mps
     q[K.FP_PERIOD] = c.period_s
     q[K.FP_EVERY] = round(c.period_s / s.dt_s)
     nd = round(hold.dead_time_s / c.period_s)

@@ -29,7 +29,7 @@ from sim.sitl.firmware.base import (
     Emulator,
     _quat_roll_pitch_yaw,
 )
-from sim.sitl.plant import GRAVITY_MPS2, PlaneAirframe, PlaneDemand, PlaneState
+from sim.sitl.plant import GRAVITY_MPS2, PlaneAirframe, PlaneDemand, PlaneState, cruise_airspeed_mps
 from uavform.types import VehicleState, wrap_pi
 
 if TYPE_CHECKING:
@@ -55,10 +55,7 @@ class PlaneEmulator(Emulator):
             self.airframe = PlaneAirframe(
                 self.plant, cfg.effective_params, lim, cfg.physics_dt_s, cfg.realistic
             )
-        cruise = self.plant.cruise_airspeed_mps
-        self.cruise_mps = (
-            cruise if cruise is not None else 0.5 * (lim.min_speed_mps + lim.max_speed_mps)
-        )
+        self.cruise_mps = cruise_airspeed_mps(self.plant, lim)
         init = cfg.initial
         n, e, h, psi = (0.0, 0.0, 0.0, 0.0)
         v = self.cruise_mps
