@@ -11,7 +11,9 @@ with S = [s1, s2] of (4.13).  det g = V_k / l, so g is invertible for V_k ≠ 0,
     g⁻¹ = [[-cos γ, l sin γ], [-sin γ / V_k, -l cos γ / V_k]].
 
 Everything here is scalar ``math`` (a controller step is a few hundred flops; numpy's
-per-call overhead would dominate).
+per-call overhead would dominate), and plain enough for numba to compile as it is written:
+C3's step runs these functions compiled (:mod:`uavform.controllers._robust_jit`), C1 and C2
+run them in CPython.
 """
 
 from __future__ import annotations
@@ -73,6 +75,11 @@ class Switching(Enum):
         """s(x) at ``width`` (:meth:`function`)."""
         return self.function(width)(x)
 
+    @property
+    def code(self) -> int:
+        """This kind as the integer :func:`switching` takes (compiled code has no Enum)."""
+        return _S_CODES[self.value]
+
 
 #: s(x) of each :class:`Switching` kind at ``width``, as the Python expression every
 #: closure of :meth:`Switching.closure` writes out (``sign``: ``(x > 0) - (x < 0)``, 0 at 0)
@@ -82,6 +89,30 @@ _S_SOURCE = {
     "sign": "({x} > 0.0) - ({x} < 0.0)",
 }
 _S_CALL = re.compile(r"\bS\((\w+)\)")
+
+
+def _s_of(kind: str) -> Callable[[float, float], float]:
+    """``s(x, width)`` of one kind, written out from :data:`_S_SOURCE` with nothing bound."""
+    ns: dict[str, Any] = {"atan": atan, "__name__": __name__}
+    exec(f"def s_{kind}(x, width):\n    return {_S_SOURCE[kind].format(x='x')}\n", ns)
+    return ns[f"s_{kind}"]  # type: ignore[no-any-return]
+
+
+#: :class:`Switching` kinds as the integers of :func:`switching` (``Switching.code``)
+_S_CODES = {"sign": 0, "arctan": 1, "saturation": 2}
+_s_sign, _s_arctan, _s_saturation = (_s_of(k) for k in _S_CODES)
+
+
+def switching(code: int, x: float, width: float) -> float:
+    """s(x) at ``width`` of the kind :attr:`Switching.code` names, each kind's s written
+    out from :data:`_S_SOURCE` as the closures are: for compiled code, which takes the kind
+    as a number and the width as an argument (C3's kernel, one compilation for all
+    settings)."""
+    if code == 1:
+        return _s_arctan(x, width)
+    if code == 2:
+        return _s_saturation(x, width)
+    return _s_sign(x, width)
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +136,15 @@ def check_gains(**gains: float) -> None:
             raise InvalidValueError(name, value, "a finite number > 0")
 
 
-_NO_EVENTS: frozenset[Event] = frozenset()
+#: the events of C1-C3 as bits of one integer (``error_state`` sets the guards', ``finish``
+#: the non-finite output's): compiled code carries a number, :data:`EVENTS` maps it
+RANGE_GUARDED, SPEED_GUARDED, NONFINITE = 1, 2, 4
+_BITS = ((RANGE_GUARDED, Event.RANGE_GUARD), (SPEED_GUARDED, Event.SPEED_GUARD),
+         (NONFINITE, Event.NONFINITE_OUTPUT))  # fmt: skip
+#: ``EVENTS[flags]``: the frozenset of :class:`Event` of those bits (one object per value)
+EVENTS: tuple[frozenset[Event], ...] = tuple(
+    frozenset(ev for bit, ev in _BITS if flags & bit) for flags in range(8)
+)
 
 
 class Measurement(NamedTuple):
@@ -122,11 +161,12 @@ class Measurement(NamedTuple):
 
 #: :class:`Measurement` plus the error rates ė = Ḟ^d − Ḟ, the rates Ḟ = [l̇, η̇] of (4.9) and
 #: sin γ, cos γ, sin η, cos η, as a plain tuple ``(l, η, γ, V_k, e1, e2, ė1, ė2, l̇, η̇,
-#: events, sin γ, cos γ, sin η, cos η)`` — what every Chapter 4 law (C1, C2, C3) starts
+#: flags, sin γ, cos γ, sin η, cos η)`` — what every Chapter 4 law (C1, C2, C3) starts
 #: from (:func:`error_state`; a tuple, not a NamedTuple: it is built on every step; the
-#: four trigonometric values computed once for (4.9), S (4.13) and g⁻¹)
+#: four trigonometric values computed once for (4.9), S (4.13) and g⁻¹; ``flags`` the
+#: guards' bits of :data:`EVENTS`)
 ErrorState = tuple[
-    float, float, float, float, float, float, float, float, float, float, frozenset[Event],
+    float, float, float, float, float, float, float, float, float, float, int,
     float, float, float, float,
 ]  # fmt: skip
 
@@ -137,10 +177,10 @@ def measure(
     """F, γ and e = F^d - F (4.6)-(4.10) with the singularity guards applied:
     ``(l, η, γ, V_k, e1, e2, events)`` — l and V_k guarded (``events`` says so), η in
     [0, 2π), γ in (-π, π], e1 = l^d - l (true l), e2 = η^d - η wrapped to (-π, π]."""
-    l, eta, gamma, v, e1, e2, _, _, _, _, events, *_ = error_state(
+    l, eta, gamma, v, e1, e2, _, _, _, _, flags, *_ = error_state(
         own, leader.north_m, leader.east_m, leader.heading_rad, sp, guards, 0.0, 0.0
     )
-    return Measurement(l, eta, gamma, v, e1, e2, events)
+    return Measurement(l, eta, gamma, v, e1, e2, EVENTS[flags])
 
 
 def error_state(
@@ -156,24 +196,23 @@ def error_state(
     """The shared preamble of C1 (4.15), C2 (4.24) and C3 (4.30): :func:`measure`, then
     Ḟ of (4.9) with the leader's (V_j, ω_j) — its own for C1/C2, the tracker's estimate
     for C3 — and ė = Ḟ^d − Ḟ (Ḟ too: C2's (4.21) uses it).  The leader's pose comes as
-    numbers: C3 extrapolates its tracker's, without building a Pose each step."""
+    numbers: C3 extrapolates its tracker's, without building a Pose each step.  ``own``,
+    ``sp`` and ``guards`` are read for their fields only (C3's compiled kernel passes
+    NamedTuples of them); the guards' events come as the bits ``flags`` (:data:`EVENTS`)."""
     l_true, eta, gamma = relative_polar(
         leader_north_m, leader_east_m, leader_heading_rad,
         own.north_m, own.east_m, own.heading_rad,
     )  # fmt: skip
     l = l_true
     v = own.speed_mps
-    events = _NO_EVENTS
+    flags = 0
     range_guard, speed_guard = guards.range_guard_m, guards.speed_guard_mps
-    if l < range_guard or abs(v) < speed_guard:
-        ev = set()
-        if l < range_guard:
-            l = range_guard
-            ev.add(Event.RANGE_GUARD)
-        if abs(v) < speed_guard:
-            v = speed_guard if v >= 0.0 else -speed_guard
-            ev.add(Event.SPEED_GUARD)
-        events = frozenset(ev)
+    if l < range_guard:
+        l = range_guard
+        flags = RANGE_GUARDED
+    if abs(v) < speed_guard:
+        v = speed_guard if v >= 0.0 else -speed_guard
+        flags |= SPEED_GUARDED
     sg, cg, se, ce = sin(gamma), cos(gamma), sin(eta), cos(eta)
     ldot, etadot = formation_rates_sc(
         l, sg, cg, se, ce, v, leader_speed_mps, leader_turn_rate_rad_s
@@ -185,7 +224,7 @@ def error_state(
         e2 += TWO_PI
     return (
         l, eta, gamma, v, sp.range_m - l_true, e2 - pi,
-        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, ldot, etadot, events,
+        sp.range_rate_mps - ldot, sp.bearing_rate_rad_s - etadot, ldot, etadot, flags,
         sg, cg, se, ce,
     )  # fmt: skip
 

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from uavform.controllers._formation import (
+    EVENTS,
+    NONFINITE,
     Guards,
     check_gains,
     error_state,
@@ -14,7 +16,6 @@ from uavform.controllers._formation import (
 )
 from uavform.controllers.base import (
     ControllerStep,
-    Event,
     ExtendedInput,
     OutputKind,
     SettingsController,
@@ -69,7 +70,7 @@ class FeedbackLinearizationController(SettingsController):
     ) -> ControllerStep:
         guards, k1, k2 = self._law
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, _, _, v, e1, e2, ed1, ed2, _, _, events, sg, cg, se, ce = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, _, _, flags, sg, cg, se, ce = error_state(
             own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, guards, vj, wj
         )
         s1, s2 = s_terms_sc(
@@ -77,7 +78,7 @@ class FeedbackLinearizationController(SettingsController):
         )
         w1 = -setpoint.range_accel_mps2 + s1 - k1 * ed1 - e1
         w2 = -setpoint.bearing_accel_rad_s2 + s2 - k2 * ed2 - e2
-        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, (e1, e2, ed1, ed2))
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), flags, _INFO, (e1, e2, ed1, ed2))
 
 
 _INFO = StepInfo.named("e1", "e2", "e1_dot", "e2_dot")
@@ -85,19 +86,21 @@ _INFO = StepInfo.named("e1", "e2", "e1_dot", "e2_dot")
 
 def finish(
     u: tuple[float, float],
-    events: frozenset[Event],
+    flags: int,
     info_type: type[StepInfo],
     info_values: tuple[float, ...],
     memory: object = None,
 ) -> ControllerStep:
     """Package u_k with the step's diagnostics (``info_values`` under ``info_type``'s
-    names); a non-finite output (impossible with the guards, kept as a last line of
-    defence) becomes zero and is reported.  Builds the step as ``ControllerStep._trusted``
-    and ``ExtendedInput._trusted`` do, inline (the per-step path of C1-C3; issue 11)."""
+    names) and events (``flags``: the bits of ``_formation.EVENTS``, the guards'
+    :func:`~uavform.controllers._formation.error_state` set); a non-finite output
+    (impossible with the guards, kept as a last line of defence) becomes zero and is
+    reported.  Builds the step as ``ControllerStep._trusted`` and ``ExtendedInput._trusted``
+    do, inline (the per-step path of C1-C3; issue 11)."""
     u1, u2 = u
     if not (u1 - u1 == 0.0 and u2 - u2 == 0.0):  # x - x is 0 exactly when x is finite
         u1 = u2 = 0.0
-        events = events | {Event.NONFINITE_OUTPUT}
+        flags |= NONFINITE
     info = info_type()
     info._values = info_values
     out = _ExtendedFill()
@@ -107,7 +110,7 @@ def finish(
     step = _StepFill()
     step.output = out
     step.memory = memory
-    step.events = events
+    step.events = EVENTS[flags]
     step.info = info
     step.plan = ()
     step.__class__ = ControllerStep
