@@ -119,11 +119,20 @@ def _compile() -> CPUDispatcher:
 
 #: robust_step compiled (numba's dispatcher; robust_step itself with NUMBA_DISABLE_JIT=1)
 robust_dispatcher = _compile()
+
+
+def _overload(dispatcher):  # type: ignore[no-untyped-def]
+    """The compiled function for SIGNATURE; the dispatcher itself (≈ 0.8 µs slower per step,
+    the same results) when this numba has no ``get_overload`` for it (not a documented API)."""
+    if not isinstance(dispatcher, CPUDispatcher):
+        return dispatcher
+    try:
+        return dispatcher.get_overload(SIGNATURE)
+    except (AttributeError, KeyError, TypeError):
+        return dispatcher
+
+
 #: the compiled function itself, for :data:`SIGNATURE`: what the dispatcher calls once it
 #: has matched the arguments' types to it (≈ 0.5 µs less for robust_step's 36 arguments;
 #: step() passes exactly these types, converted by the function as the dispatcher would)
-robust_kernel = (
-    robust_dispatcher.get_overload(SIGNATURE)
-    if isinstance(robust_dispatcher, CPUDispatcher)
-    else robust_dispatcher
-)
+robust_kernel = _overload(robust_dispatcher)
