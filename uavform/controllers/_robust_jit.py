@@ -23,10 +23,7 @@ compiles.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numba
@@ -35,7 +32,7 @@ from numba import types as nt
 from numba.core.registry import CPUDispatcher
 from numba.extending import overload, register_jitable
 
-from uavform import kinematics
+from uavform import kinematics, numba_cache
 from uavform import types as ut
 from uavform.controllers import _formation, robust
 
@@ -68,38 +65,16 @@ SIGNATURE = (*[_F] * 16, nt.int64, *[_F] * 16, nt.int64, _F, nt.boolean)
 
 
 def sources_hash() -> str:
-    h = hashlib.sha256()
-    for rel in SOURCES:
-        h.update((_PKG / rel).read_bytes())
-    return h.hexdigest()[:16]
+    return numba_cache.sources_hash(_PKG, SOURCES)
 
 
 def _writable(d: Path) -> bool:
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return False
-    return os.access(d, os.W_OK)
+    return numba_cache.writable(d)
 
 
 def cache_dir() -> str:
     """Where this version of the kernel is cached ("" if nowhere is writable)."""
-    tag = f"c3-{sources_hash()}"
-    user = str(os.getuid()) if hasattr(os, "getuid") else "user"
-    bases = (
-        lambda: os.environ.get("NUMBA_CACHE_DIR"),
-        lambda: _PKG / "controllers" / "__pycache__",
-        lambda: Path.home() / ".cache" / "uavform",
-        lambda: Path(tempfile.gettempdir()) / f"uavform-{user}",
-    )
-    for base in bases:
-        try:
-            d = base()
-        except (OSError, RuntimeError):  # no home directory, no usable temporary directory
-            continue
-        if d and _writable(Path(d) / tag):
-            return str(Path(d) / tag)
-    return ""
+    return numba_cache.cache_dir(_PKG, SOURCES, "c3", "controllers", _writable)
 
 
 CACHE_DIR = cache_dir()
