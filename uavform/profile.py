@@ -56,7 +56,6 @@ from uavform.errors import InvalidValueError
 from uavform.identification import GRAVITY_MPS2, AltitudeFit, BankLimit, FirstOrderFit
 from uavform.identification_tecs import EnergyModeFit
 from uavform.models import HoldingParams
-from uavform.tecs import tecs_up_rate_mps2
 from uavform.types import VehicleLimits, require_finite
 
 FORMAT_VERSION = 1
@@ -134,14 +133,6 @@ class SpeedModel:
         takes for it when a profile drives the mapping (τ̂_v = τ_v + this)."""
         rates = [r for r in (self.rate_up_mps2, self.rate_down_mps2) if r is not None]
         return step_mps / min(rates) if rates else 0.0
-
-    def rate_limits_mps2(self, speed_mps: float) -> tuple[float | None, float | None]:
-        """(up, down) at ``speed_mps``: the rates, the up rate scaled by rate_ref / V when
-        ``rate_ref_mps`` is set (:func:`uavform.tecs.tecs_up_rate_mps2`)."""
-        up, down = self.rate_up_mps2, self.rate_down_mps2
-        if self.rate_ref_mps is None or up is None:
-            return up, down
-        return tecs_up_rate_mps2(speed_mps, up, self.rate_ref_mps), down
 
     @classmethod
     def from_mode_fit(cls, fit: EnergyModeFit) -> SpeedModel:

@@ -92,6 +92,38 @@ def test_the_fit_recovers_the_channel():
     assert fit.rms_error < 0.03 and fit.samples == sum(r.t_s.size for r in recs)
 
 
+def test_the_up_rate_scales_as_tecs_and_the_fit_recovers_it_at_its_reference():
+    """With ``rate_ref_mps`` the demand's up slew is rate_up · ref / y at the speed flown
+    (against the rate limit written out independently here), and a fit told the reference
+    recovers rate_up there from steps about 17 and 26 m/s; the constant-rate fit of the same
+    records cannot (it sees the faster and the slower slew averaged)."""
+    t = np.arange(0.0, 42.0, 0.02)
+    for v0 in (17.0, 26.0):
+        u = steps(t, v0, 3.0)
+        y = simulate_energy_mode(t, u, *TRUE, rate_ref_mps=20.0)
+        d, x = np.empty_like(u), u[0]  # the slew at y of the previous sample
+        for i in range(u.size):
+            if i:
+                h = t[i] - t[i - 1]
+                x += min(max(u[i - 1] - x, -TRUE[1] * h), TRUE[0] * 20.0 / y[i - 1] * h)
+            d[i] = x
+        assert np.max(np.abs(y - lsim(t, d))) < 1e-6
+    recs = []
+    for t0, v0 in ((0.0, 17.0), (50.0, 26.0)):
+        tt = mavlink_grid(t0, t0 + 42.0)
+        u = steps(tt, v0, 3.0)
+        recs.append(StepRecord(Channel.SPEED, tt, u, simulate_energy_mode(
+            tt, u, *TRUE, rate_ref_mps=20.0)))  # fmt: skip
+    fit = fit_energy_mode(recs, rate_ref_mps=20.0)
+    assert fit.rate_ref_mps == 20.0
+    assert fit.rate_up == pytest.approx(TRUE[0], rel=0.01)
+    assert fit.rate_down == pytest.approx(TRUE[1], rel=0.01)
+    assert fit.rms_error < 0.005
+    assert fit_energy_mode(recs).rms_error > 2.0 * fit.rms_error
+    with pytest.raises(InvalidValueError, match="rate_ref_mps"):
+        fit_energy_mode(recs, rate_ref_mps=-1.0)
+
+
 def test_bad_records_and_values():
     t = np.arange(0.0, 5.0, 0.1)
     turn = StepRecord(Channel.TURN_RATE, t, steps(t, 0.0, 0.1), steps(t, 0.0, 0.1), 20.0)

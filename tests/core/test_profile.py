@@ -326,14 +326,3 @@ def test_a_tecs_like_speed_channel_round_trips_and_is_checked():
     with pytest.raises(InvalidValueError) as err:  # the mode needs its rates
         from_dict(set_key(to_dict(TECS), "speed.rate_down_mps2", KeyError))
     assert err.value.field == "speed.rate_down_mps2"
-
-
-def test_the_up_rate_scales_about_its_reference_speed():
-    """``rate_ref_mps``: rate_up_mps2 holds there, ∝ 1/V about it (TECS); the down rate and
-    a profile without it are constant."""
-    sp = FULL.speed
-    assert sp.rate_limits_mps2(22.0) == (1.5, 2.0)
-    up, down = sp.rate_limits_mps2(11.0)
-    assert up == pytest.approx(3.0) and down == 2.0
-    assert dataclasses.replace(sp, rate_ref_mps=None).rate_limits_mps2(11.0) == (1.5, 2.0)
-    assert dataclasses.replace(sp, rate_up_mps2=None).rate_limits_mps2(11.0) == (None, 2.0)
