@@ -94,7 +94,7 @@ class SlidingModeController(SettingsController):
     ) -> ControllerStep:
         guards, k1, k2, phi = self._law
         vj, wj = leader.speed_mps, leader.turn_rate_rad_s
-        l, _, _, v, e1, e2, ed1, ed2, ldot, etadot, events, sg, cg, se, ce = error_state(
+        l, _, _, v, e1, e2, ed1, ed2, ldot, etadot, flags, sg, cg, se, ce = error_state(
             own, leader.north_m, leader.east_m, leader.heading_rad, setpoint, guards, vj, wj
         )
         # (4.21) without g·u and F̈^d: T = -[..]V_k + f1 ϖ_j + f2 ϖ̇_j ;  ë = F̈^d + T + g u
@@ -107,7 +107,7 @@ class SlidingModeController(SettingsController):
         phi1, phi2 = phi(r1, r2)
         w1 = -setpoint.range_accel_mps2 - t1 - k1 * ed1 - phi1
         w2 = -setpoint.bearing_accel_rad_s2 - t2 - k2 * ed2 - phi2
-        return finish(g_solve_sc(l, sg, cg, v, w1, w2), events, _INFO, (e1, e2, ed1, ed2, r1, r2))
+        return finish(g_solve_sc(l, sg, cg, v, w1, w2), flags, _INFO, (e1, e2, ed1, ed2, r1, r2))
 
 
 _INFO = StepInfo.named("e1", "e2", "e1_dot", "e2_dot", "r1", "r2")
