@@ -83,6 +83,21 @@ def test_the_compiled_step_is_robust_step_in_cpython(kind, estimated):
     assert {0, RANGE_GUARDED, SPEED_GUARDED} <= flags
 
 
+@compiled
+@pytest.mark.parametrize("error", [KeyError, AttributeError, TypeError])
+def test_a_numba_without_get_overload_falls_back_to_the_dispatcher(monkeypatch, error):
+    """``get_overload`` is not a documented numba API: if it fails, the step runs through the
+    dispatcher (the same bits, test above) instead of failing the import."""
+    d = J.robust_dispatcher
+
+    def refuse(sig):  # type: ignore[no-untyped-def]
+        raise error(sig)
+
+    monkeypatch.setattr(d, "get_overload", refuse)
+    assert J._overload(d) is d
+    assert J._overload(robust_step) is robust_step  # not a dispatcher: NUMBA_DISABLE_JIT
+
+
 def test_switching_is_each_kinds_s():
     for kind in Switching:
         for width in (0.5, 1.0, 2.5):
