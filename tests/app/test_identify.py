@@ -5,6 +5,7 @@ leaves the vehicle on its trim command (end, link loss, mode change, Ctrl-C)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
@@ -21,6 +22,7 @@ from uavform.app.identify import (
     identify_vehicle,
     rms_error,
 )
+from uavform.app.identify_outputs import RESPONSE_COLUMNS
 from uavform.app.outputs import RUN_MARKER
 from uavform.app.runner import make_vehicle
 from uavform.autopilot import AutopilotMode
@@ -371,6 +373,13 @@ def test_cli_writes_profile_steps_and_plot(tmp_path, capsys):
         (["--hold-s", "nan"], "--hold-s"),
         (["--set", "vehicles.wing.initial.speed_mps=35.0"], "vehicles.wing.initial.speed_mps"),
         (["--set", "vehicles.wing.initial.alt_m=10.0"], "vehicles.wing.initial.alt_m"),
+        (["--sine-dwells", "--dwell-amplitude-mps", "3.3"], "--dwell-amplitude-mps"),
+        (["--sine-dwells", "--dwell-amplitude-mps", "x"], "--dwell-amplitude-mps"),
+        (["--sine-dwells", "--dwell-freqs-hz", "0.1,abc"], "--dwell-freqs-hz"),
+        (["--sine-dwells", "--dwell-freqs-hz", "0.1,12.5"], "--dwell-freqs-hz"),
+        (["--sine-dwells", "--dwell-freqs-hz", "0.1,0.1"], "--dwell-freqs-hz"),
+        (["--dwell-amplitude-mps", "0.3"], "--dwell-amplitude-mps"),
+        (["--dwell-freqs-hz", "0.3"], "--dwell-freqs-hz"),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys, args, field):
@@ -421,3 +430,81 @@ def test_cli_stopped_test_restores_trim_and_writes_nothing(
     assert made[0].sent[-1] == HoldCommand(20.0, 0.0, 900.0)
     assert made[0].t_s == pytest.approx(25.0)
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+# -- sine dwells (--sine-dwells) ------------------------------------------------------------
+DWELL_FREQS = (0.1, 0.3, 0.5)
+
+
+def test_sine_dwells_measure_the_first_order_model():
+    """After the steps, sine dwells of ±0.2 m/s at 0.1, 0.3, 0.5 Hz: the profile's
+    ``speed_response`` is the flown model's 1/(τ s + 1)·e^{−s(d + δT/2)} (τ 1.3 s, dead time
+    d 0.2 s, the commands held over a period δT 0.05 s: half of it late on average) within
+    1 % and 1°; the last command sent is the trim; the step fits are those without dwells.
+    Measured: gains 0.6 % below at most, phases within 0.4°."""
+    settings = PlanSettings(hold_s=10.0, saturated_turn_s=0.0)
+    inner, spec = sim_wing()
+    vehicle = Recording(inner)
+    trim, res = run(vehicle, spec, dataclasses.replace(
+        settings, dwell_amplitude_mps=0.2, dwell_freqs_hz=DWELL_FREQS[::-1]))  # fmt: skip
+    pts = res.profile.speed_response
+    assert [p.freq_hz for p in pts] == list(DWELL_FREQS)
+    for p in pts:
+        s = 2j * math.pi * p.freq_hz
+        g = np.exp(-s * (TRUE["dead_time_s"] + DT / 2)) / (TRUE["tau_speed_s"] * s + 1.0)
+        assert p.gain == pytest.approx(abs(g), rel=0.01)
+        assert math.degrees(p.phase_rad - np.angle(g)) == pytest.approx(0.0, abs=1.0)
+        assert p.coherence > 0.99 and p.input_amplitude == pytest.approx(0.2, rel=1e-3)
+    assert vehicle.sent[-1] == trim
+    assert max(c.speed_mps for c in vehicle.sent[-70:]) == trim.speed_mps  # the last 4 s gap
+    assert from_toml(to_toml(res.profile)) == res.profile
+    # without dwells: the same steps, the same fits, no response
+    _, plain = run(make_vehicle(spec, DT, 1), spec, settings)
+    assert plain.profile.speed_response == () and plain.plan.dwell_windows() == ()
+    assert plain.profile.speed == res.profile.speed
+    assert res.plan.segments[: len(plain.plan.segments)] == plain.plan.segments
+
+
+def test_cli_sine_dwells_write_the_response(tmp_path, capsys):
+    out = tmp_path / "id"
+    args = ["identify", CH4, "--vehicle", "wing", "--out", str(out), "--hold-s", "5",
+            "--sine-dwells", "--dwell-freqs-hz", "0.3,0.5", "--dwell-amplitude-mps", "0.5",
+            "--quiet", *CLI_SETS]  # fmt: skip
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    toml = (out / "profile.toml").read_text()
+    assert toml.count("[[speed_response]]") == 2
+    profile = from_toml(toml)
+    assert to_toml(profile) == toml  # reads back equal
+    assert [p.freq_hz for p in profile.speed_response] == [0.3, 0.5]
+    assert all(p.input_amplitude == pytest.approx(0.5) for p in profile.speed_response)
+    with open(out / "frequency_response.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == list(RESPONSE_COLUMNS)
+    for r, p in zip(rows, profile.speed_response, strict=True):
+        assert float(r["gain"]) == p.gain and float(r["phase_rad"]) == p.phase_rad
+        assert float(r["model_gain"]) == pytest.approx(p.gain, rel=0.02)  # the fitted lag
+        assert int(r["samples"]) > 100
+    assert "speed frequency response" in text and f"{profile.speed_response[1].gain:6.3f}" in text
+    data = (out / "frequency_response.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    with open(out / "steps.csv") as fh:
+        labels = {r["segment"] for r in csv.DictReader(fh)}
+    assert "sine dwell 0.3 Hz ±0.5 m/s" in labels
+
+
+def test_a_link_lost_in_a_dwell_stops_it_and_restores_trim():
+    """The dwells fly through the step test's loop: a link lost mid-dwell stops at once
+    with the one-line LinkError, the trim command sent again after the sine's last value."""
+    settings = PlanSettings(hold_s=10.0, saturated_turn_s=0.0, dwell_amplitude_mps=0.2,
+                            dwell_freqs_hz=DWELL_FREQS)  # fmt: skip
+    inner, spec = sim_wing()
+    plan = settings.identify_plan(HoldCommand(20.0, 0.0, 900.0), spec.limits, DT)
+    fail = plan.dwell_windows()[1].t_from_s + 1.234  # vehicle time = plan time: no settling
+    vehicle = Recording(inner, "link", fail_at_s=fail)
+    with pytest.raises(LinkError) as err:
+        run(vehicle, spec, settings)
+    assert "link died" in str(err.value) and "trim command was sent again" in str(err.value)
+    assert vehicle.sent[-1] == HoldCommand(20.0, 0.0, 900.0)
+    assert abs(vehicle.sent[-2].speed_mps - 20.0) > 0.01  # mid-sine when it stopped
+    assert vehicle.t_s == pytest.approx(fail, abs=DT)

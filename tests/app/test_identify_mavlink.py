@@ -35,7 +35,8 @@ from uavform.app.mavlink_run import DEFAULT_HOME, MavlinkRunOptions
 from uavform.app.outputs import RUN_MARKER
 from uavform.app.sitl_process import SitlProcess, free_udp_port
 from uavform.errors import LinkError
-from uavform.profile import from_toml
+from uavform.frequency_response import speed_model_response
+from uavform.profile import SpeedModel, from_toml, to_toml
 from uavform.scenario import MavlinkSpec
 from uavform.types import HoldCommand
 
@@ -305,6 +306,55 @@ def assert_tecs_recovered(p) -> None:
     assert s.mode_damping == pytest.approx(plant.speed_mode_damping, rel=0.06)
     assert s.mode_zero_gain == pytest.approx(plant.speed_mode_zero_gain, rel=0.05)
     assert s.rms_error_mps < 0.2
+
+
+@pytest.mark.mavlink
+@pytest.mark.slow
+def test_sine_dwells_recover_the_realistic_sitl_planes_speed_channel(tmp_path, capsys):
+    """``--sine-dwells`` at 0.1, 0.3, 0.5 Hz, ±0.2 m/s, on the ArduPlane-like SITL over
+    MAVLink (stepped clock): the measured speed / speed command is the plant's own speed
+    channel (sim/sitl PlantParams: (k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)), τ 0.21 s,
+    ω 0.76 rad/s, ζ 0.5, k 2.2, through :func:`speed_model_response`) times a pure delay:
+    gains within 5 %, the best single delay within 0.05-0.10 s and the phases within 2° of
+    it.  The gain is 1 end to end: the adapter sends EAS_c = V_c/1.07 and the plant flies
+    ground speed = 1.07·EAS (no wind).  The delay: the command is held over the 0.1 s control
+    period (0.05 s on average), and the TECS rate limit (0.77 m/s² on 0.02 s physics steps)
+    slews each 0.1 s stair of the held sine (up to 0.06 m/s at 0.5 Hz) over most of a period;
+    the ideal plant (no rate limit) shows 0.055 s.  0.2 m/s asks 0.63 m/s² at 0.5 Hz: the
+    rate limit does not clip the sine itself.  Measured: gains 0.544 / 2.032 / 1.820 (plant
+    0.564 / 2.038 / 1.839: −3.5 % at 0.1 Hz, just above the channel's zero at 0.082 Hz where
+    the 5 s settle leaves most of the transient, −0.3 %, −1.0 %), phases 100.1° / −3.5° /
+    −33.5° (plant 103.4° / 4.1° / −19.0°), best delay 0.078 s, residuals below 1°.  The steps
+    are identified as without dwells (:func:`assert_tecs_recovered`); the profile's
+    ``[[speed_response]]`` reads back equal."""
+    freqs = (0.1, 0.3, 0.5)
+    p, _, captured = identify_sitl(
+        tmp_path, capsys, "--sine-dwells", "--dwell-freqs-hz", ",".join(map(str, freqs))
+    )
+    assert_tecs_recovered(p)
+    pts = p.speed_response
+    assert [x.freq_hz for x in pts] == list(freqs)
+    assert all(x.input_amplitude == pytest.approx(0.2, rel=1e-3) for x in pts)
+    assert all(x.coherence > 0.98 for x in pts)
+    plant = PlantParams()
+    model = SpeedModel(
+        tau_s=plant.speed_lag_s, dead_time_s=0.0, gain=1.0, rms_error_mps=0.0,
+        rate_up_mps2=plant.speed_rate_up_mps2, rate_down_mps2=plant.speed_rate_down_mps2,
+        mode_freq_rad_s=plant.speed_mode_freq_rad_s, mode_damping=plant.speed_mode_damping,
+        mode_zero_gain=plant.speed_mode_zero_gain,
+    )  # fmt: skip
+    g = speed_model_response(model, np.array(freqs))
+    w = 2.0 * math.pi * np.array(freqs)
+    meas = np.array([x.complex_gain for x in pts])
+    assert np.abs(meas) == pytest.approx(np.abs(g), rel=0.05)
+    lag = np.angle(meas / g)  # the measured phase less the plant's
+    delay = -float(np.sum(w * lag) / np.sum(w * w))
+    assert 0.05 <= delay <= 0.10
+    assert np.degrees(np.abs(lag + w * delay)).max() < 2.0
+    text = (tmp_path / "id" / "profile.toml").read_text()
+    assert text.count("[[speed_response]]") == 3 and to_toml(from_toml(text)) == text
+    assert "speed frequency response" in captured.out
+    assert (tmp_path / "id" / "frequency_response.png").stat().st_size > 20_000
 
 
 ROVER_TAU_V, ROVER_TAU_W = 0.6, 0.25

@@ -13,7 +13,15 @@ the vehicle's ``mavlink`` table) identifies an external autopilot already armed 
 in real time, about its current speed and altitude.  A MAVLink test that stops (link
 lost, GUIDED left, a command rejected: exit 1; Ctrl-C 130, SIGTERM 143) writes the samples
 recorded so far (``steps.csv``) and why (``stopped.txt``), no profile; a lockstep test
-that stops writes nothing."""
+that stops writes nothing.
+
+Sine dwells: ``--sine-dwells [--dwell-amplitude-mps A] [--dwell-freqs-hz "0.1,0.3,0.5"]``
+flies, after the steps, a sine speed command V_trim + A·sin(2πf(t − t₀)) about the trim at
+each frequency (:class:`~uavform.step_plan.SineDwellPlan`; default A 0.2 m/s, the
+frequencies :data:`~uavform.step_plan.DEFAULT_DWELL_FREQS_HZ`), puts the measured speed /
+speed command per frequency in the profile's ``[[speed_response]]``, prints them beside
+the identified model's G(j2πf) and writes ``frequency_response.csv`` and
+``frequency_response.png`` (a Bode plot).  Without ``--sine-dwells`` nothing changes."""
 
 from __future__ import annotations
 
@@ -37,6 +45,7 @@ from uavform.app.runner import make_vehicle
 from uavform.app.signals import Terminated
 from uavform.errors import InvalidValueError, LinkError, UavformError
 from uavform.scenario import AirframeModel, MavlinkSpec, Scenario, VehicleSpec
+from uavform.step_plan import DEFAULT_DWELL_AMPLITUDE_MPS, DEFAULT_DWELL_FREQS_HZ
 from uavform.types import HoldCommand, VehicleKind
 
 HOLD_S_RANGE = (5.0, 300.0)
@@ -46,6 +55,8 @@ _MAVLINK_OPTS = ("mavlink", "firmware", "sysid", "clock", "speedup", "ideal", "h
                  "safe_mode", "trim")  # fmt: skip
 _EXTERNAL_ONLY = ("firmware", "sysid", "safe_mode", "trim")
 _SPAWNED_ONLY = ("ideal",)
+#: the plan's fields the sine-dwell options set
+_DWELL_NAMES = {"amplitude_mps": "--dwell-amplitude-mps", "freqs_hz": "--dwell-freqs-hz"}
 
 
 def _hold_s(text: str | None) -> float:
@@ -57,6 +68,30 @@ def _hold_s(text: str | None) -> float:
     if not lo <= x <= hi:
         raise InvalidValueError("--hold-s", text, f"a number of seconds in [{lo:g}, {hi:g}]")
     return x
+
+
+def _dwells(args: argparse.Namespace) -> dict[str, Any]:
+    """The PlanSettings fields of ``--sine-dwells`` (none without it); their bounds are
+    checked with the plan (:class:`~uavform.step_plan.SineDwellPlan`)."""
+    amp, freqs = args.dwell_amplitude_mps, args.dwell_freqs_hz
+    if not args.sine_dwells:
+        for opt, v in (("--dwell-amplitude-mps", amp), ("--dwell-freqs-hz", freqs)):
+            if v is not None:
+                raise InvalidValueError(opt, v, "only with --sine-dwells")
+        return {}
+    out: dict[str, Any] = {"dwell_amplitude_mps": DEFAULT_DWELL_AMPLITUDE_MPS}
+    if amp is not None:
+        try:
+            out["dwell_amplitude_mps"] = float(amp)
+        except ValueError:
+            raise InvalidValueError("--dwell-amplitude-mps", amp, "a speed in m/s") from None
+    if freqs is not None:
+        try:
+            out["dwell_freqs_hz"] = tuple(float(x) for x in freqs.split(","))
+        except ValueError:
+            allowed = 'comma-separated frequencies in Hz, e.g. "0.1,0.3,0.5"'
+            raise InvalidValueError("--dwell-freqs-hz", freqs, allowed) from None
+    return out
 
 
 def _opt(name: str, args: argparse.Namespace) -> str:
@@ -83,11 +118,16 @@ def trim_speed_mps(spec: VehicleSpec, speed_mps: float | None = None) -> float:
 
 
 def _check_plan(
-    trim: HoldCommand, spec: VehicleSpec, settings: PlanSettings, names: dict[str, str]
+    trim: HoldCommand,
+    spec: VehicleSpec,
+    settings: PlanSettings,
+    names: dict[str, str],
+    dt_s: float,
 ) -> IdentifyPlan:
     """The plan about ``trim``; a bad one names the option or field (``names``) at fault."""
+    names = {**_DWELL_NAMES, **names}
     try:  # the plan is checked before anything is created or flown
-        return IdentifyPlan(settings.step_plan(trim, spec.limits), settings.saturated_turn_s)
+        return settings.identify_plan(trim, spec.limits, dt_s)
     except InvalidValueError as e:
         raise InvalidValueError(names.get(e.field, "--hold-s"), e.value, e.allowed) from None
 
@@ -96,6 +136,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from uavform.app import config
 
     hold_s = _hold_s(args.hold_s)
+    dwells = _dwells(args)
     via = args.via or ("mavlink" if args.mavlink is not None else "lockstep")
     if via == "lockstep":
         for opt in _given(args, _MAVLINK_OPTS):
@@ -108,11 +149,12 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     spec = scenario.vehicle(args.vehicle)
     at = f"vehicles.{spec.id}.initial"
     trim = HoldCommand(trim_speed_mps(spec), 0.0, spec.initial.alt_m)
-    settings = PlanSettings(hold_s=hold_s, altitude=spec.kind is VehicleKind.FIXED_WING)
+    settings = PlanSettings(hold_s=hold_s, altitude=spec.kind is VehicleKind.FIXED_WING,
+                            **dwells)  # fmt: skip
     config_names = {"trim.speed_mps": f"{at}.speed_mps", "trim.alt_m": f"{at}.alt_m"}
     if via == "mavlink":
         return _identify_mavlink(args, scenario, spec, settings, trim, config_names)
-    plan = _check_plan(trim, spec, settings, config_names)
+    plan = _check_plan(trim, spec, settings, config_names, scenario.dt_s)
     jsbsim = spec.model is AirframeModel.JSBSIM
     source = f"jsbsim:{spec.jsbsim.aircraft}" if jsbsim else "model:holding"
     out = OutputDir(args.out if args.out is not None else _default_out(scenario, spec))
@@ -151,14 +193,27 @@ def _segment_notes(progress: Progress, plan: IdentifyPlan):
 
 
 def _write_result(result: Any, out: OutputDir, title: str) -> Path:
-    from uavform.app.identify_outputs import describe, write_plot, write_profile, write_steps
+    from uavform.app.identify_outputs import (
+        describe,
+        describe_response,
+        write_plot,
+        write_profile,
+        write_response,
+        write_response_plot,
+        write_steps,
+    )
 
     assert out.tmp is not None
     write_profile(result, out.tmp / "profile.toml")
     write_steps(result, out.tmp / "steps.csv")
     write_plot(result, out.tmp / "identify.png", title)
+    if result.profile.speed_response:
+        write_response(result, out.tmp / "frequency_response.csv")
+        write_response_plot(result, out.tmp / "frequency_response.png", title)
     path = out.commit()
     print(describe(result))
+    if result.profile.speed_response:
+        print(describe_response(result))
     print(f"  written to {path}")
     return path
 
@@ -223,10 +278,10 @@ def _identify_mavlink(
         safe_mode=args.safe_mode or "loiter",
     )
     by_current = external is not None and (args.trim or "current") == "current"
-    if not by_current:
-        _check_plan(trim, spec, settings, config_names)
     eff, period_note = effective_scenario(scenario)
     dt = eff.dt_s
+    if not by_current:
+        _check_plan(trim, spec, settings, config_names, dt)
     progress = Progress(f"identify {spec.id}", enabled=not args.quiet)
     session = MavlinkSession(spec, dt, options, external, progress.note)  # checks, no I/O
     out = OutputDir(args.out if args.out is not None else _default_out(scenario, spec, "-mavlink"))
@@ -243,7 +298,7 @@ def _identify_mavlink(
                     speed = trim_speed_mps(spec, round(state.speed_mps, 1))
                     trim = HoldCommand(speed, 0.0, float(round(state.alt_m)))
                     names = {"trim.speed_mps": "--trim", "trim.alt_m": "--trim"}
-                plan = _check_plan(trim, spec, settings, names)
+                plan = _check_plan(trim, spec, settings, names, dt)
                 clock = session.engage(trim)
                 progress.note(
                     f"{session.source}, {clock.name} clock, control period {dt:g} s, speed-up "
@@ -330,6 +385,23 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
         f"{HOLD_S_RANGE[0]:g}-{HOLD_S_RANGE[1]:g})",
     )  # fmt: skip
     i.add_argument("--quiet", action="store_true", help="no progress output")
+    d = i.add_argument_group("sine dwells of the speed channel (its frequency response)")
+    d.add_argument(
+        "--sine-dwells", action="store_true",
+        help="after the steps, a sine speed command about the trim at each frequency; the "
+        "profile gets [[speed_response]], frequency_response.csv/.png are written",
+    )  # fmt: skip
+    d.add_argument(
+        "--dwell-amplitude-mps", default=None, metavar="A",
+        help=f"the sine's ±amplitude (default {DEFAULT_DWELL_AMPLITUDE_MPS:g} m/s; trim ± A "
+        "within the plan's margin of the speed limits)",
+    )  # fmt: skip
+    d.add_argument(
+        "--dwell-freqs-hz", default=None, metavar="F1,F2,...",
+        help="the dwells' frequencies (default "
+        + ",".join(f"{f:g}" for f in DEFAULT_DWELL_FREQS_HZ)
+        + "; each below 1/(8·control period))",
+    )  # fmt: skip
     i.add_argument(
         "--via", default=None, choices=("lockstep", "mavlink"),
         help="lockstep (default): in-process; mavlink: our SITL of the vehicle over MAVLink",

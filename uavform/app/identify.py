@@ -5,7 +5,11 @@ build a :class:`~uavform.profile.VehicleProfile`.
 The plan is :class:`~uavform.step_plan.StepPlan` (inside the vehicle's limits by
 construction) followed by two short turns at the maximum turn-rate command, at the plan's
 two speeds: where the steady turn rate falls short of the fitted k_ω·ω_c the turn is bank
-limited and φ_max is fitted from it (else the profile has no bank limit).  The test is
+limited and φ_max is fitted from it (else the profile has no bank limit).  With
+``PlanSettings.dwell_amplitude_mps`` set (``uavform identify --sine-dwells``) the
+:class:`~uavform.step_plan.SineDwellPlan` of the speed channel is flown after those, and
+the speed command sent against the measured speed at each dwell's frequency
+(:func:`~uavform.step_plan.dwell_responses`) is the profile's ``speed_response``.  The test is
 paced by an injectable :class:`IdentifyClock` (lockstep here; over MAVLink the stepped-SITL
 and vehicle-time clocks of :mod:`uavform.app.identify_mavlink`).  Whatever ends the test —
 its end, an exception, Ctrl-C — the vehicle is sent its trim command again; a vehicle
@@ -14,6 +18,7 @@ leaving HOLD or losing its link ends it with :class:`~uavform.errors.LinkError`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,7 +40,15 @@ from uavform.identification import (
 )
 from uavform.identification_tecs import EnergyModeFit, fit_energy_mode, offset_response
 from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
-from uavform.step_plan import PlanSegment, StepPlan
+from uavform.step_plan import (
+    DEFAULT_DWELL_FREQS_HZ,
+    PlanSegment,
+    SineDwellPlan,
+    StepPlan,
+    StepWindow,
+    dwell_responses,
+    dwell_windows,
+)
 from uavform.step_response import simulate_altitude, simulate_first_order
 from uavform.types import HoldCommand, VehicleLimits, VehicleState
 
@@ -101,6 +114,10 @@ class PlanSettings:
     settle_speed_mps: float = 1.0
     settle_turn_rate_rad_s: float = 0.05
     settle_timeout_s: float = 180.0
+    #: sine dwells of the speed command after the steps (:class:`SineDwellPlan`): their
+    #: ±amplitude (None: no dwells) and frequencies
+    dwell_amplitude_mps: float | None = None
+    dwell_freqs_hz: tuple[float, ...] = DEFAULT_DWELL_FREQS_HZ
 
     def __post_init__(self) -> None:
         s = self.saturated_turn_s
@@ -127,14 +144,33 @@ class PlanSettings:
             self.alt_step_m, self.min_alt_m, self.margin, self.pre_s, self.altitude,
         )  # fmt: skip
 
+    def dwell_plan(
+        self, trim: HoldCommand, limits: VehicleLimits, dt_s: float
+    ) -> SineDwellPlan | None:
+        """The sine dwells about ``trim`` at control period ``dt_s`` (None: none)."""
+        if self.dwell_amplitude_mps is None:
+            return None
+        return SineDwellPlan(
+            trim, limits, dt_s, self.dwell_amplitude_mps, self.dwell_freqs_hz, self.margin
+        )
+
+    def identify_plan(self, trim: HoldCommand, limits: VehicleLimits, dt_s: float) -> IdentifyPlan:
+        """The whole plan: the steps, the max-rate turns, the sine dwells if any."""
+        return IdentifyPlan(
+            self.step_plan(trim, limits), self.saturated_turn_s,
+            self.dwell_plan(trim, limits, dt_s),
+        )  # fmt: skip
+
 
 @dataclass(frozen=True, slots=True)
 class IdentifyPlan:
     """A :class:`StepPlan` and the max-rate turns flown after it: right at the trim speed,
-    then (after a straight hold at the plan's second speed) left at that speed, then trim."""
+    then (after a straight hold at the plan's second speed) left at that speed, then trim;
+    then ``dwells`` (None: none), each dwell followed by trim."""
 
     steps: StepPlan
     saturated_turn_s: float
+    dwells: SineDwellPlan | None = None
     segments: tuple[PlanSegment, ...] = field(init=False, repr=False, default=())
 
     def __post_init__(self) -> None:
@@ -162,9 +198,20 @@ class IdentifyPlan:
             for cmd, label, duration in extra:
                 segs.append(PlanSegment(t, cmd, None, label, duration))
                 t += duration
+        if self.dwells is not None:
+            if self.dwells.trim != p.trim or self.dwells.limits != p.limits:
+                raise InvalidValueError("dwells", "another trim or limits", "the steps' own")
+            t = segs[-1].t_start_s + segs[-1].duration_s
+            for s in self.dwells.segments:
+                segs.append(dataclasses.replace(s, t_start_s=t + s.t_start_s))
         for s in segs:  # safe by construction: nothing the limits would clip
-            if p.limits.clamp(s.command)[1].any:
-                raise InvalidValueError("plan", s.label, "commands within the vehicle's limits")
+            a = 0.0 if s.dwell is None else s.dwell.amplitude_mps
+            for dv in {0.0, a, -a}:
+                c = s.command
+                c = HoldCommand(c.speed_mps + dv, c.turn_rate_rad_s, c.alt_m)
+                if p.limits.clamp(c)[1].any:
+                    allowed = "commands within the vehicle's limits"
+                    raise InvalidValueError("plan", s.label, allowed)
         object.__setattr__(self, "segments", tuple(segs))
 
     @property
@@ -180,6 +227,10 @@ class IdentifyPlan:
 
     def max_rate_turns(self) -> tuple[PlanSegment, ...]:
         return tuple(s for s in self.segments if s.label.startswith("max turn"))
+
+    def dwell_windows(self) -> tuple[StepWindow, ...]:
+        """The measured window of each sine dwell, by increasing frequency (() if none)."""
+        return dwell_windows(self.segments)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -293,7 +344,7 @@ def _fly(
         i = plan.segment_at(t)
         if i != seg and progress is not None:
             progress(i, plan.segments[i])
-        seg, cmd = i, plan.segments[i].command
+        seg, cmd = i, plan.segments[i].command_at(t)
         if not rows or t > rows[-1][0]:  # a repeated state (no new report) is not a sample
             rows.append((t, st.speed_mps, st.turn_rate_rad_s, st.alt_m, cmd.speed_mps,
                          cmd.turn_rate_rad_s, cmd.alt_m, i))  # fmt: skip
@@ -340,7 +391,7 @@ def identify_vehicle(
     index last) — what a caller keeps of a test that stops (:meth:`Samples.of` them)."""
     if not (math.isfinite(dt_s) and dt_s > 0.0):
         raise InvalidValueError("dt_s", dt_s, "a control period > 0")
-    plan = IdentifyPlan(plan_settings.step_plan(trim, limits), plan_settings.saturated_turn_s)
+    plan = plan_settings.identify_plan(trim, limits, dt_s)
     if plan.steps.pre_s < 3 * dt_s:
         raise InvalidValueError("pre_s", plan.steps.pre_s, f">= 3 control periods ({3 * dt_s} s)")
     try:
@@ -390,6 +441,9 @@ def identify_vehicle(
         trim_speed_mps=trim.speed_mps,
         min_speed_mps=limits.min_speed_mps,
         max_speed_mps=limits.max_speed_mps,
+        speed_response=dwell_responses(
+            plan.dwell_windows(), samples.t_s, samples.commands[:, 0], samples.speed_mps
+        ),
     )
     return IdentifyResult(profile, speed, mode, turn, alt, bank, sat, records, samples, plan)
 

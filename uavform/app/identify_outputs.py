@@ -1,5 +1,9 @@
 """The outputs of ``uavform identify``: ``profile.toml``, ``steps.csv`` (every recorded
-sample) and ``identify.png`` (per channel and step: measured vs the fitted model)."""
+sample) and ``identify.png`` (per channel and step: measured vs the fitted model); with
+sine dwells (``--sine-dwells``) also ``frequency_response.csv`` (a row per dwell: its
+window, the measured speed / speed command, the identified model's G(j2πf) beside it) and
+``frequency_response.png`` (a Bode plot of both), and :func:`describe_response` prints the
+table."""
 
 from __future__ import annotations
 
@@ -10,9 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from uavform.app.identify import SAMPLE_COLUMNS, IdentifyResult, model_response
+from uavform.frequency_response import speed_model_response
 from uavform.identification import GRAVITY_MPS2, Channel
 from uavform.profile import VehicleProfile, to_toml
 
+#: columns of frequency_response.csv
+RESPONSE_COLUMNS = (
+    "freq_hz", "gain", "phase_rad", "phase_deg", "coherence", "input_amplitude_mps",
+    "model_gain", "model_phase_deg", "t_from_s", "t_to_s", "samples",
+)  # fmt: skip
 _UNITS = {Channel.SPEED: "m/s", Channel.TURN_RATE: "rad/s", Channel.ALTITUDE: "m"}
 
 
@@ -140,4 +150,91 @@ def describe(result: IdentifyResult) -> str:
     ))  # fmt: skip
 
 
-__all__ = ["describe", "write_plot", "write_profile", "write_steps"]
+def _model_at(result: IdentifyResult, freq_hz: float) -> complex:
+    return complex(speed_model_response(result.profile.speed, freq_hz))
+
+
+def _response_rows(result: IdentifyResult) -> list[tuple]:
+    """A row per dwell (RESPONSE_COLUMNS), by increasing frequency."""
+    s = result.samples
+    rows = []
+    for w, pt in zip(result.plan.dwell_windows(), result.profile.speed_response, strict=True):
+        g = _model_at(result, pt.freq_hz)
+        n = int(np.count_nonzero((s.t_s >= w.t_from_s) & (s.t_s < w.t_to_s)))
+        rows.append((
+            pt.freq_hz, pt.gain, pt.phase_rad, math.degrees(pt.phase_rad), pt.coherence,
+            pt.input_amplitude, abs(g), math.degrees(math.atan2(g.imag, g.real)),
+            w.t_from_s, w.t_to_s, n,
+        ))  # fmt: skip
+    return rows
+
+
+def write_response(result: IdentifyResult, path: Path) -> None:
+    """frequency_response.csv: RESPONSE_COLUMNS, a row per dwell."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(RESPONSE_COLUMNS)
+        for row in _response_rows(result):
+            w.writerow([repr(float(x)) if isinstance(x, float) else x for x in row])
+
+
+def describe_response(result: IdentifyResult) -> str:
+    """The measured points beside the identified speed model's G(j2πf), a line each."""
+    a = result.profile.speed_response[0].input_amplitude if result.profile.speed_response else 0
+    lines = [
+        f"  speed frequency response (sine dwells, ±{a:.3g} m/s command): measured | model",
+        "      f [Hz]    gain  phase [°]  coherence |    gain  phase [°]",
+    ]
+    for r in _response_rows(result):
+        lines.append(
+            f"    {r[0]:8.3g}  {r[1]:6.3f}  {r[3]:9.1f}  {r[4]:9.3f} |  {r[6]:6.3f}  {r[7]:9.1f}"
+        )
+    return "\n".join(lines)
+
+
+def write_response_plot(result: IdentifyResult, path: Path, title: str) -> None:
+    """frequency_response.png: gain and phase against frequency, the measured points and
+    the identified speed model's curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    pts = result.profile.speed_response
+    f = np.array([p.freq_hz for p in pts])
+    ff = np.geomspace(f.min() / 1.5, f.max() * 1.5, 400)
+    g = speed_model_response(result.profile.speed, ff)
+    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
+    ax_g.loglog(ff, np.abs(g), "--", label="identified speed model")
+    ax_g.loglog(f, [p.gain for p in pts], "o", label="measured (sine dwells)")
+    ax_g.set_ylabel("gain |V / V_c|")
+    ax_p.semilogx(ff, np.degrees(np.angle(g)), "--", label="identified speed model")
+    ax_p.semilogx(f, [math.degrees(p.phase_rad) for p in pts], "o", label="measured")
+    ax_p.set_ylabel("phase ∠(V / V_c) [°]")
+    ax_p.set_xlabel("frequency [Hz]")
+    measured = [p.gain for p in pts if p.gain > 0.0]
+    if measured:  # a zero of the model (TECS's near 0.08 Hz) would squash the points
+        ax_g.set_ylim(bottom=min(measured) / 4.0)
+    ax_p.xaxis.set_major_formatter(ScalarFormatter())
+    ax_p.xaxis.set_minor_formatter(NullFormatter())
+    ax_p.set_xticks(f, [f"{x:g}" for x in f])  # the dwells' frequencies
+    for ax in (ax_g, ax_p):
+        ax.grid(True, which="both")
+        ax.legend(fontsize="small")
+    fig.suptitle(f"{title}: speed channel frequency response", fontsize="medium")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+__all__ = [
+    "RESPONSE_COLUMNS",
+    "describe",
+    "describe_response",
+    "write_plot",
+    "write_profile",
+    "write_response",
+    "write_response_plot",
+    "write_steps",
+]
