@@ -32,6 +32,13 @@ as pure data and TOML text (no file I/O, no clock: ``created_utc`` is passed in)
     max_sink_rate_mps = 4.0
     rms_error_m = 0.3
 
+    [[speed_response]]             # optional: sine dwells (uavform.frequency_response)
+    freq_hz = 0.45                 # one table per frequency, increasing
+    gain = 2.9                     # |V/V_c|
+    phase_rad = -1.17              # ∠(V/V_c)
+    coherence = 0.97
+    input_amplitude = 0.2          # the dwell's ±m/s
+
 Every value is validated on construction; a bad, unknown or missing key raises
 :class:`~uavform.errors.InvalidValueError` naming the dotted key (``speed.tau_s``).
 
@@ -53,6 +60,7 @@ from typing import Any
 import tomli_w
 
 from uavform.errors import InvalidValueError
+from uavform.frequency_response import ResponsePoint
 from uavform.identification import GRAVITY_MPS2, AltitudeFit, BankLimit, FirstOrderFit
 from uavform.identification_tecs import EnergyModeFit
 from uavform.models import HoldingParams
@@ -230,6 +238,9 @@ class VehicleProfile:
     trim_speed_mps: float | None = None
     min_speed_mps: float | None = None
     max_speed_mps: float | None = None
+    #: the speed channel's measured frequency response (sine dwells about the trim,
+    #: :mod:`uavform.frequency_response`), by increasing frequency; () = not measured
+    speed_response: tuple[ResponsePoint, ...] = ()
 
     def __post_init__(self) -> None:
         for name in _STRINGS:
@@ -249,6 +260,12 @@ class VehicleProfile:
             if not isinstance(getattr(self, name), cls):
                 raise InvalidValueError(name, getattr(self, name), f"a {cls.__name__}")
         require_finite(self)
+        pts = self.speed_response
+        if not isinstance(pts, tuple) or not all(isinstance(p, ResponsePoint) for p in pts):
+            raise InvalidValueError("speed_response", pts, "a tuple of ResponsePoints")
+        freqs = [p.freq_hz for p in pts]
+        if freqs != sorted(set(freqs)):
+            raise InvalidValueError("speed_response", freqs, "distinct, increasing freq_hz")
         for name in _SPEEDS:  # min_speed_mps of a ground vehicle may be 0 or below (reversing)
             v = getattr(self, name)
             if v is not None and not (v > 0.0 or name == "min_speed_mps"):
@@ -301,6 +318,8 @@ def to_dict(profile: VehicleProfile) -> dict[str, Any]:
         v = getattr(profile, f.name)
         if dataclasses.is_dataclass(v):
             v = {k: x for k, x in dataclasses.asdict(v).items() if x is not None}
+        elif f.name == "speed_response":  # an array of tables; none: omitted
+            v = [dataclasses.asdict(p) for p in v] or None
         if v is not None:
             out[f.name] = v
     return out
@@ -347,7 +366,7 @@ def from_dict(data: Mapping[str, Any]) -> VehicleProfile:
     """A profile from the nested dict of its TOML form; errors name the dotted key."""
     if not isinstance(data, Mapping):
         raise InvalidValueError("profile", data, "a table of keys")
-    _keys(data, ("format_version", *_STRINGS, *_SPEEDS, *_TABLES))
+    _keys(data, ("format_version", *_STRINGS, *_SPEEDS, *_TABLES, "speed_response"))
     version = data.get("format_version", FORMAT_VERSION)
     if isinstance(version, bool) or version != FORMAT_VERSION:
         raise InvalidValueError("format_version", version, f"{FORMAT_VERSION} (or omitted)")
@@ -368,6 +387,13 @@ def from_dict(data: Mapping[str, Any]) -> VehicleProfile:
     for key in _SPEEDS:
         if key in data:
             kw[key] = _number(key, data[key])
+    if "speed_response" in data:
+        pts = data["speed_response"]
+        if not isinstance(pts, list):
+            raise InvalidValueError("speed_response", pts, "an array of tables [[speed_response]]")
+        kw["speed_response"] = tuple(
+            _table(f"speed_response.{i}", ResponsePoint, p) for i, p in enumerate(pts)
+        )
     return VehicleProfile(**kw)
 
 

@@ -117,6 +117,15 @@ def simulate_altitude(t, h_c, d, tau_a, tau_b, climb=math.inf, sink=math.inf) ->
     return _evaluate(t, [p[0] for p in pieces], piece, (targets[0], 0.0))
 
 
+def energy_mode_tf(tau, freq, damping, zero_gain) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator (descending powers of s) of the TECS-like speed channel's
+    linear part G = (k s²/ω² + 1) / ((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (k = ``zero_gain``,
+    ω = ``freq``, ζ = ``damping``; :func:`simulate_energy_mode`)."""
+    num = np.array([zero_gain / freq**2, 0.0, 1.0])
+    den = np.polymul([tau, 1.0], [1.0 / freq**2, 2.0 * damping / freq, 1.0])
+    return num, den
+
+
 def simulate_energy_mode(
     t, u, rate_up, rate_down, tau, freq, damping, zero_gain, *, rate_ref_mps: float = 0.0
 ) -> np.ndarray:
@@ -133,10 +142,7 @@ def simulate_energy_mode(
 
     t = np.asarray(t, float)
     u = np.asarray(u, float)
-    a, b, c, _ = signal.tf2ss(
-        [zero_gain / freq**2, 0.0, 1.0],
-        np.polymul([tau, 1.0], [1.0 / freq**2, 2.0 * damping / freq, 1.0]),
-    )
+    a, b, c, _ = signal.tf2ss(*energy_mode_tf(tau, freq, damping, zero_gain))
     n = a.shape[0]
     m = np.zeros((n + 2, n + 2))
     m[:n, :n], m[:n, n], m[n, n + 1] = a, b[:, 0], 1.0
