@@ -50,6 +50,14 @@ def lag(tau_s: float, gain: float, u: str, y: str) -> Block:
     return block([-1 / tau_s], [gain / tau_s], [1.0], [0.0], [u], [y])
 
 
+def transfer(num: Sequence[float], den: Sequence[float], u: str, y: str) -> Block:
+    """num(s)/den(s) (descending powers, proper) as a block (controllable canonical form)."""
+    from scipy import signal
+
+    a, b, c, d = signal.tf2ss(num, den)
+    return block(a, b, c, d, [u], [y])
+
+
 def delay(delay_s: float, u: str, y: str) -> Block:
     """e^{-ds} as a Padé approximant (the identity below a microsecond)."""
     if delay_s < NO_DELAY_S:

@@ -11,7 +11,8 @@ The controller is the Jacobian of its own ``step`` there — C1's ë = −Kė �
 In series, per channel: the sample-and-hold (half a control period of delay), the hold
 mapping (uavform/hold.py: the dynamic extension's integrator with its bleed, the leads
 τ̂_v, τ̂_ω with the ω̇_d filter, the inner gains k_v, k_ω) and the profile's autopilot:
-dead time d, gain k, lag 1/(τ s + 1) of (4.3).
+dead time d, gain k, lag 1/(τ s + 1) of (4.3) — or, for a TECS-like speed channel, its
+(k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (small signals: the rates are constraints).
 
 Delay margin of a channel: the loop is broken at that channel's autopilot dead time (the
 other channel closed, its dead time a Padé approximant); with L(s) the loop transfer seen
@@ -48,8 +49,17 @@ from uavform.controllers.robust import LeaderTrack
 from uavform.errors import InvalidValueError
 from uavform.hold import HoldMappingSettings
 from uavform.kinematics import formation_rates
-from uavform.profile import VehicleProfile
-from uavform.state_space_blocks import NO_DELAY_S, Block, assemble, block, delay, lag
+from uavform.profile import SpeedModel, VehicleProfile
+from uavform.state_space_blocks import (
+    NO_DELAY_S,
+    Block,
+    assemble,
+    block,
+    delay,
+    lag,
+    transfer,
+)
+from uavform.step_response import energy_mode_tf
 from uavform.tuning_results import Analysis, ChannelMargin, Demands, TuneResult
 from uavform.types import FormationSetpoint, Pose, VehicleLimits, VehicleState
 
@@ -196,6 +206,18 @@ def loop_blocks(
     return blocks
 
 
+def speed_channel(speed: SpeedModel) -> Block:
+    """The profile's speed channel from the delayed command to V, small signals (its rate
+    limits left out): first order (4.3), or the TECS-like (k s²/ω² + 1)/((τ s + 1)(s²/ω² +
+    2ζ s/ω + 1)) (:func:`uavform.step_response.energy_mode_tf`)."""
+    if not speed.has_mode:
+        return lag(speed.tau_s, speed.gain, "Vc_d", "V")
+    num, den = energy_mode_tf(
+        speed.tau_s, speed.mode_freq_rad_s, speed.mode_damping, speed.mode_zero_gain
+    )
+    return transfer(num, den, "Vc_d", "V")
+
+
 @functools.lru_cache(maxsize=8)
 def _core_blocks(problem: TuneProblem) -> tuple[Block, ...]:
     """The loop without the autopilot dead times (:func:`loop_blocks`)."""
@@ -241,7 +263,7 @@ def _core_blocks(problem: TuneProblem) -> tuple[Block, ...]:
             ["w_h", "w"],
             ["wc"],
         ),
-        lag(prof.speed.tau_s, prof.speed.gain, "Vc_d", "V"),
+        speed_channel(prof.speed),
         lag(prof.turn_rate.tau_s, prof.turn_rate.gain, "wc_d", "w"),
     )
 

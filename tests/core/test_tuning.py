@@ -300,3 +300,29 @@ def test_sign_switching_has_no_linear_part() -> None:
     with pytest.raises(InvalidValueError) as err:
         problem("C2", SlidingModeSettings(switching=Switching.SIGN))
     assert err.value.field == "settings.switching"
+
+
+def test_a_tecs_like_speed_channel_is_linearised_with_its_mode() -> None:
+    """The block of a TECS-like profile is the mode's transfer function (against the
+    independent polynomial evaluation of uavform.frequency_response), and the loop's
+    margins move with it (the first-order lag of the same τ has another loop)."""
+    import control
+
+    from uavform.frequency_response import speed_model_response
+
+    tecs = dict(
+        rate_up_mps2=1.46, rate_down_mps2=0.82, mode_freq_rad_s=0.76, mode_damping=0.5,
+        mode_zero_gain=2.2,
+    )  # fmt: skip
+    prof = profile(**tecs)
+    b = tuning.speed_channel(prof.speed)
+    sys_ = control.ss(b.a, b.b, b.c, b.d)
+    f = np.array([0.03, 0.08, 0.2, 0.45, 1.0, 3.0])
+    got = np.array([complex(sys_(2j * math.pi * x)) for x in f])
+    np.testing.assert_allclose(got, speed_model_response(prof.speed, f), rtol=1e-9)
+    lag = tuning.channel_margin(problem(), "speed")
+    mode = tuning.channel_margin(problem(profile=prof), "speed")
+    # the mode's fast ×2.2 answer raises the speed loop's crossover (0.95 → 1.51 rad/s)
+    # and halves its phase margin (59° → 30°)
+    assert mode.crossover_rad_s > 1.3 * lag.crossover_rad_s
+    assert mode.phase_margin_deg < 0.7 * lag.phase_margin_deg
