@@ -12,7 +12,9 @@ In series, per channel: the sample-and-hold (half a control period of delay), th
 mapping (uavform/hold.py: the dynamic extension's integrator with its bleed, the leads
 τ̂_v, τ̂_ω with the ω̇_d filter, the inner gains k_v, k_ω) and the profile's autopilot:
 dead time d, gain k, lag 1/(τ s + 1) of (4.3) — or, for a TECS-like speed channel, its
-(k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (small signals: the rates are constraints).
+(k s²/ω² + 1)/((τ s + 1)(s²/ω² + 2ζ s/ω + 1)) (small signals: the rates are constraints),
+times the resonance and delay its measured frequency response adds (the profile's
+``speed_response``, `uavform identify --sine-dwells`).
 
 Delay margin of a channel: the loop is broken at that channel's autopilot dead time (the
 other channel closed, its dead time a Padé approximant); with L(s) the loop transfer seen
@@ -47,11 +49,13 @@ from uavform.controllers import registry
 from uavform.controllers._formation import Switching
 from uavform.controllers.robust import LeaderTrack
 from uavform.errors import InvalidValueError
+from uavform.frequency_response import ResonanceFit, ResponsePoint, fit_resonance
 from uavform.hold import HoldMappingSettings
 from uavform.kinematics import formation_rates
 from uavform.profile import SpeedModel, VehicleProfile
 from uavform.state_space_blocks import (
     NO_DELAY_S,
+    PADE_ORDER,
     Block,
     assemble,
     block,
@@ -206,15 +210,35 @@ def loop_blocks(
     return blocks
 
 
-def speed_channel(speed: SpeedModel) -> Block:
+@functools.lru_cache(maxsize=16)
+def speed_resonance(speed: SpeedModel, response: tuple[ResponsePoint, ...]) -> ResonanceFit | None:
+    """What a profile's measured speed response adds to its speed model
+    (:func:`uavform.frequency_response.fit_resonance`); None: fewer than 3 points."""
+    return fit_resonance(speed, response) if len(response) >= 3 else None
+
+
+def speed_channel(speed: SpeedModel, response: tuple[ResponsePoint, ...] = ()) -> Block:
     """The profile's speed channel from the delayed command to V, small signals (its rate
     limits left out): first order (4.3), or the TECS-like (k s²/ω² + 1)/((τ s + 1)(s²/ω² +
-    2ζ s/ω + 1)) (:func:`uavform.step_response.energy_mode_tf`)."""
-    if not speed.has_mode:
+    2ζ s/ω + 1)) (:func:`uavform.step_response.energy_mode_tf`); with a measured
+    ``response`` (≥ 3 points), times the resonance ω_r²/(s² + 2ζ_r ω_r s + ω_r²) and the
+    delay (a Padé approximant) that :func:`speed_resonance` fits to it."""
+    res = speed_resonance(speed, response)
+    if not speed.has_mode and res is None:
         return lag(speed.tau_s, speed.gain, "Vc_d", "V")
-    num, den = energy_mode_tf(
-        speed.tau_s, speed.mode_freq_rad_s, speed.mode_damping, speed.mode_zero_gain
-    )
+    if speed.has_mode:
+        num, den = energy_mode_tf(
+            speed.tau_s, speed.mode_freq_rad_s, speed.mode_damping, speed.mode_zero_gain
+        )
+    else:
+        num, den = np.array([speed.gain]), np.array([speed.tau_s, 1.0])
+    if res is None:
+        return transfer(num, den, "Vc_d", "V")
+    w, z = res.freq_rad_s, res.damping
+    num, den = np.polymul(num, [w * w]), np.polymul(den, [1.0, 2.0 * z * w, w * w])
+    if res.delay_s >= NO_DELAY_S:
+        pn, pd = control.pade(res.delay_s, PADE_ORDER)
+        num, den = np.polymul(num, pn), np.polymul(den, pd)
     return transfer(num, den, "Vc_d", "V")
 
 
@@ -263,7 +287,7 @@ def _core_blocks(problem: TuneProblem) -> tuple[Block, ...]:
             ["w_h", "w"],
             ["wc"],
         ),
-        speed_channel(prof.speed),
+        speed_channel(prof.speed, prof.speed_response),
         lag(prof.turn_rate.tau_s, prof.turn_rate.gain, "wc_d", "w"),
     )
 
@@ -293,7 +317,11 @@ def channel_margin(problem: TuneProblem, channel: str) -> ChannelMargin:
     d = dict(zip(CHANNELS, problem.dead_times_s, strict=True))[channel]
     required = problem.margin_factor * d
     loop = open_loop(problem, channel)
-    _, pm, _, _, wgc, _ = control.stability_margins(loop, returnall=True)
+    # python-control finds the crossovers from the loop's polynomials: of a high order
+    # (a measured resonance, Padé delays) they overflow far from the crossovers — the
+    # non-finite ones are dropped below, and stability is checked on the state space
+    with np.errstate(over="ignore", invalid="ignore"):
+        _, pm, _, _, wgc, _ = control.stability_margins(loop, returnall=True)
     pm, wgc = np.atleast_1d(pm).astype(float), np.atleast_1d(wgc).astype(float)
     keep = np.isfinite(pm) & np.isfinite(wgc) & (wgc > 0)
     pm, wgc = pm[keep], wgc[keep]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -96,6 +97,21 @@ def test_infeasible_prints_the_hand_gains_first(tmp_path, capsys) -> None:
     hand = next(x for x in captured.out.splitlines() if x.startswith("hand "))
     assert "turn_rate.delay_margin_s" in hand
     assert "turn_rate.delay_margin_s" in captured.err
+
+
+def test_a_measured_resonance_is_printed_and_closes_no_speed_loop(tmp_path, capsys) -> None:
+    """Real ArduPlane SITL's profile with its sine dwells (14 points): tune fits their
+    resonance (≈ 0.75 Hz, ζ ≈ 0.14) into the speed channel, and with it C1's loop is
+    unstable for every gain of the grid (docs/tuning.md)."""
+    real = str(config.CONFIG_ROOT / "profiles" / "arduplane_real_sitl_tecs.toml")
+    argv = ["tune", "flight/arduplane_c1_turns", "--profile", real, "--points", "3",
+            "--out", str(tmp_path / "t"), "--quiet"]  # fmt: skip
+    assert main(argv) == 2
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "measured response's resonance" in x)
+    w = float(line.split("resonance ")[1].split(" rad/s")[0])
+    assert 2 * math.pi * 0.65 < w < 2 * math.pi * 0.85 and "14 points" in line
+    assert "unstable" in next(x for x in out.splitlines() if x.startswith("hand "))
 
 
 def _simulate(out: Path, *extra: str) -> dict:

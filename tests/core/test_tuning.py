@@ -326,3 +326,42 @@ def test_a_tecs_like_speed_channel_is_linearised_with_its_mode() -> None:
     # and halves its phase margin (59° → 30°)
     assert mode.crossover_rad_s > 1.3 * lag.crossover_rad_s
     assert mode.phase_margin_deg < 0.7 * lag.phase_margin_deg
+
+
+def test_a_measured_speed_response_adds_its_resonance_to_the_loop() -> None:
+    """With [[speed_response]] points (here made from the mode times a 0.76 Hz, ζ 0.1
+    resonance and a 35 ms delay: what real ArduPlane SITL measured) the speed block is the
+    mode times that resonance (the delay a Padé approximant: 1e-4 below 1 Hz), and the loop
+    that was stable on the mode alone loses its speed margin."""
+    import control
+
+    from uavform.frequency_response import (
+        ResponsePoint,
+        resonance_response,
+        speed_model_response,
+    )
+
+    tecs = dict(
+        rate_up_mps2=1.46, rate_down_mps2=0.82, mode_freq_rad_s=0.76, mode_damping=0.5,
+        mode_zero_gain=2.2,
+    )  # fmt: skip
+    mode = profile(**tecs)
+    f = np.array([0.06, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0])
+    g = speed_model_response(mode.speed, f) * resonance_response(f, 4.76, 0.097, 0.035)
+    pts = tuple(
+        ResponsePoint(x, abs(v), float(np.angle(v)), 1.0, 0.2) for x, v in zip(f, g, strict=True)
+    )
+    measured = dataclasses.replace(mode, speed_response=pts)
+    res = tuning.speed_resonance(measured.speed, measured.speed_response)
+    assert res is not None and res.freq_rad_s == pytest.approx(4.76, rel=1e-3)
+    assert tuning.speed_resonance(mode.speed, pts[:2]) is None  # too few points: the model
+    b = tuning.speed_channel(measured.speed, measured.speed_response)
+    sys_ = control.ss(b.a, b.b, b.c, b.d)
+    got = np.array([complex(sys_(2j * math.pi * x)) for x in f])
+    np.testing.assert_allclose(got, g, rtol=1e-4)
+    settings = FeedbackLinearizationSettings(k1=1.0, k2=1.0)
+    hold = HoldMappingSettings(tau_speed_s=1.44, tau_turn_s=0.1, speed_ref_bleed_s=1.0)
+    before = tuning.analyse(problem(settings=settings, profile=mode, hold=hold))
+    after = tuning.analyse(problem(settings=settings, profile=measured, hold=hold))
+    assert before.stable and before.margins[0].delay_margin_s > 0.05
+    assert after.margins[0].delay_margin_s < 0.5 * before.margins[0].delay_margin_s

@@ -169,6 +169,10 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         "profile": str(ppath),
         "profile_vehicle": prof.vehicle,
         "dead_time_s": dict(zip(tuning.CHANNELS, problem.dead_times_s, strict=True)),
+        "speed_resonance": None
+        if (res := tuning.speed_resonance(prof.speed, prof.speed_response)) is None
+        else dataclasses.asdict(res),
+        "speed_response_points": len(prof.speed_response),
         "margin_factor": factor,
         "leader_speed_mps": problem.leader_speed_mps,
         "leader_turn_rate_rad_s": turn,
@@ -283,6 +287,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             f"(speed {about['dead_time_s']['speed']:.3f} s, "
             f"turn {about['dead_time_s']['turn_rate']:.3f} s)"
         )
+        if (res := about["speed_resonance"]) is not None:
+            print(
+                f"  speed channel: the model times the measured response's resonance "
+                f"{res['freq_rad_s']:.2f} rad/s ({res['freq_rad_s'] / (2 * math.pi):.2f} Hz), "
+                f"ζ {res['damping']:.3f}, delay {res['delay_s']:.3f} s "
+                f"({about['speed_response_points']} points, log RMS {res['rms']:.2f})"
+            )
         try:
             result = tuning.tune(problem, points)
         except tuning.InfeasibleGainsError:
