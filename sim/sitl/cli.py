@@ -82,6 +82,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--roll-limit-deg", default=None, help="plane bank limit LIM_ROLL, degrees (default 45)"
     )
     parser.add_argument(
+        "--speed-resonance",
+        default=None,
+        help="W,ZETA: the realistic plane's TECS pitch-loop resonance in the speed channel, "
+        "rad/s and damping (real ArduPlane SITL: 4.68,0.14; default none; docs/flight.md)",
+    )
+    parser.add_argument(
         "--hold-initial",
         action="store_true",
         help="with --airborne: start holding the initial heading, speed and altitude (as if a "
@@ -162,13 +168,22 @@ def _parse_physical(args: argparse.Namespace):
     vals = _tuple("--time-constants", getattr(args, "time_constants", None), 4, 4, allowed)
     if vals is not None:
         params = _physical("--time-constants", args.time_constants, allowed, HoldingParams, vals)
+    kw: dict[str, float] = {}
     text = getattr(args, "roll_limit_deg", None)
     if text is not None:
         allowed = "a bank limit in (0, 80) degrees"
         deg = _num("--roll-limit-deg", text, allowed)
         if not 0.0 < deg < 80.0:
             raise InvalidValueError("--roll-limit-deg", text, allowed)
-        plant = PlantParams(roll_limit_rad=math.radians(deg))
+        kw["roll_limit_rad"] = math.radians(deg)
+    allowed = "W,ZETA: a frequency > 0 rad/s and a damping within (0, 1)"
+    vals = _tuple("--speed-resonance", getattr(args, "speed_resonance", None), 2, 2, allowed)
+    if vals is not None:
+        if not (vals[0] > 0.0 and 0.0 < vals[1] < 1.0):
+            raise InvalidValueError("--speed-resonance", args.speed_resonance, allowed)
+        kw |= dict(speed_resonance_freq_rad_s=vals[0], speed_resonance_damping=vals[1])
+    if kw:
+        plant = PlantParams(**kw)
     return initial, limits, params, plant
 
 
@@ -198,6 +213,7 @@ def _check_jsbsim_options(args: argparse.Namespace, firmware: Firmware) -> None:
     for opt, given in (
         ("--ideal", args.ideal),
         ("--roll-limit-deg", getattr(args, "roll_limit_deg", None) is not None),
+        ("--speed-resonance", getattr(args, "speed_resonance", None) is not None),
         ("--time-constants", getattr(args, "time_constants", None) is not None),
     ):
         if given:

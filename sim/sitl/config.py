@@ -74,6 +74,14 @@ class PlantParams:
     speed_mode_freq_rad_s: float = 0.76
     speed_mode_damping: float = 0.5
     speed_mode_zero_gain: float = 2.2
+    #: a lightly damped resonance ω_r²/(s² + 2ζ_r ω_r s + ω_r²) between the mode and the lag
+    #: (TECS's pitch loop, seen only in a sine-dwell frequency response: on real ArduPlane
+    #: SITL at ±0.2 m/s ω_r 4.68 rad/s, ζ_r 0.14, ×4.2-4.6 at 0.7 Hz; docs/flight.md).
+    #: 0 (the default): none — with it the formation figures come no closer to the real
+    #: firmware's, and the step identification cannot see it (``uavform sitl
+    #: --speed-resonance 4.68,0.14`` turns it on).
+    speed_resonance_freq_rad_s: float = 0.0
+    speed_resonance_damping: float = 0.14
     eas2tas: float = 1.07
     roll_limit_rad: float = math.radians(45.0)  # LIM_ROLL_CD 4500
     heading_p: float = math.radians(50.0)  # GUIDED_P 5000 cd of bank per rad of error
@@ -116,6 +124,7 @@ class PlantParams:
             "speed_mode_freq_rad_s",
             "speed_mode_zero_gain",
             "speed_rate_ref_mps",
+            "speed_resonance_freq_rad_s",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
@@ -123,6 +132,10 @@ class PlantParams:
             raise InvalidValueError("roll_damping", self.roll_damping, "within (0, 1)")
         if not 0.0 < self.speed_mode_damping < 1.0:
             raise InvalidValueError("speed_mode_damping", self.speed_mode_damping, "within (0, 1)")
+        if not 0.0 < self.speed_resonance_damping < 1.0:
+            raise InvalidValueError(
+                "speed_resonance_damping", self.speed_resonance_damping, "within (0, 1)"
+            )
         if not 0.0 < self.yaw_damping < 1.0:
             raise InvalidValueError("yaw_damping", self.yaw_damping, "within (0, 1)")
         if not self.tecs_sink_max_over_min >= 1.0:
@@ -145,6 +158,7 @@ class PlantParams:
             speed_rate_ref_mps=0.0,
             speed_lag_s=0.0,
             speed_mode_freq_rad_s=0.0,
+            speed_resonance_freq_rad_s=0.0,
             eas2tas=1.0,
             skid_per_turn_rate_s=0.0,
             adverse_yaw_s=0.0,
@@ -341,5 +355,6 @@ def _idealise(p: PlantParams) -> PlantParams:
         speed_rate_ref_mps=ideal.speed_rate_ref_mps,
         speed_lag_s=ideal.speed_lag_s,
         speed_mode_freq_rad_s=ideal.speed_mode_freq_rad_s,
+        speed_resonance_freq_rad_s=ideal.speed_resonance_freq_rad_s,
         eas2tas=ideal.eas2tas,
     )

@@ -66,6 +66,9 @@ class PlaneState:
     skid_rate_rad_s: float = 0.0
     #: the state of TECS's energy mode, driven by the demand's rate (0, 0 in trim)
     speed_mode: tuple[float, float] = (0.0, 0.0)
+    #: the speed resonance's output, its rate and its last input (PlantParams.speed_resonance_*;
+    #: () none)
+    speed_res: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         require_finite(self)
@@ -134,6 +137,7 @@ class PlaneAirframe:
         "_roll_phi",
         "_speed_mode",
         "_speed_q",
+        "_speed_res",
         "_turn_q",
         "_yaw_g",
         "_yaw_phi",
@@ -176,6 +180,12 @@ class PlaneAirframe:
         lag = plant.speed_lag_s if realistic else params.tau_speed_s
         self._speed_q = math.exp(-dt_s / lag) if lag > 0.0 else 0.0
         self._speed_mode = speed_mode_transition(plant, dt_s) if realistic else None
+        wr, zr = plant.speed_resonance_freq_rad_s, plant.speed_resonance_damping
+        self._speed_res = None
+        if realistic and wr > 0.0:  # exact over a step for the input held at its mean
+            ar = np.array([[0.0, 1.0], [-wr * wr, -2.0 * zr * wr]])
+            phi_r, gam_r = _zoh(ar, np.array([0.0, wr * wr]), dt_s)
+            self._speed_res = (tuple(map(tuple, phi_r.tolist())), tuple(gam_r.tolist()))
         self._turn_q = math.exp(-dt_s / params.tau_turn_s) if params.tau_turn_s > 0.0 else 0.0
         self._alt = altitude_transition(params, dt_s)  # (4.3), the one implementation
         self._cruise_eas = cruise_airspeed_mps(plant, limits)
@@ -205,6 +215,7 @@ class PlaneAirframe:
             0.0,
             alt_m,
             (0.0,) * self._delay_n,
+            speed_res=() if self._speed_res is None else (eas_mps, 0.0, eas_mps),
         )
 
     def step(self, s: PlaneState, d: PlaneDemand) -> PlaneState:
@@ -236,6 +247,14 @@ class PlaneAirframe:
             x0, x1 = mode
             mode = (m00 * x0 + m01 * x1 + m02 * r, m10 * x0 + m11 * x1 + m12 * r)
             dem_mode = dem + c0 * mode[0] + c1 * mode[1]
+        res = s.speed_res
+        if self._speed_res is not None:  # TECS's pitch-loop resonance
+            (r00, r01), (r10, r11) = self._speed_res[0]
+            g0, g1 = self._speed_res[1]
+            y, yd, u0 = res
+            u = 0.5 * (u0 + dem_mode)  # the step's mean input (its input is continuous)
+            res = (r00 * y + r01 * yd + g0 * u, r10 * y + r11 * yd + g1 * u, dem_mode)
+            dem_mode = res[0]
         q = self._speed_q
         eas = dem_mode + (s.eas_mps - dem_mode) * q
         v_tas = max(self._eas2tas * eas, 1.0)
@@ -305,6 +324,7 @@ class PlaneAirframe:
             skid,
             skid_rate,
             mode,
+            res,
         )
 
     def ground_speed_mps(self, s: PlaneState) -> float:

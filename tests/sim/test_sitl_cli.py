@@ -50,6 +50,10 @@ BASE = ["--model", "holding", "--home", "47,8,400", "--port", "14550"]
         (["--count", "0"], "--count"),
         (["--signing-key", "/nonexistent/key"], "--signing-key"),
         (["--model", "unicycle", "--firmware", "arduplane"], "--model"),
+        (["--speed-resonance", "4.68"], "--speed-resonance"),
+        (["--speed-resonance", "0,0.14"], "--speed-resonance"),
+        (["--speed-resonance", "4.68,1.0"], "--speed-resonance"),
+        (["--speed-resonance", "4.68,x"], "--speed-resonance"),
     ],
 )
 def test_bad_values_exit_2_with_one_line(change, field, capsys) -> None:
@@ -63,6 +67,16 @@ def test_bad_values_exit_2_with_one_line(change, field, capsys) -> None:
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "allowed" in lines[0]
+
+
+def test_speed_resonance_reaches_the_plant_with_the_bank_limit() -> None:
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    args = parser.parse_args([*BASE, "--speed-resonance", "4.68,0.14", "--roll-limit-deg", "30"])
+    plant = cli._parse_physical(args)[3]
+    assert (plant.speed_resonance_freq_rad_s, plant.speed_resonance_damping) == (4.68, 0.14)
+    assert plant.roll_limit_rad == pytest.approx(0.5235987755982988)
+    assert cli._parse_physical(parser.parse_args(BASE))[3] is None  # the default plant: none
 
 
 def test_short_signing_key_is_refused(tmp_path, capsys) -> None:

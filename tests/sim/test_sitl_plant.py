@@ -129,24 +129,31 @@ def test_airspeed_demand_slews_at_the_tecs_rates_of_the_airspeed_flown() -> None
             assert -slews[-1][1] == pytest.approx(p.speed_rate_down_mps2, rel=1e-9)
 
 
-def test_tecs_energy_mode_is_its_transfer_function() -> None:
+@pytest.mark.parametrize(("resonance", "tol"), [(0.0, 0.01), (4.68, 0.02)])
+def test_tecs_energy_mode_is_its_transfer_function(resonance, tol) -> None:
     """A 3 m/s step (17 → 20 → 23 m/s of ground speed is what the identification flies):
     EAS against an independent computation, scipy's lsim of (k s²/ω² + 1)/((τ s + 1)
-    (s²/ω² + 2ζ s/ω + 1)) on the plant's own rate-limited demand (linear between samples,
-    as the plant takes it); the shape real ArduPlane's TECS has: most of the step at once,
-    then a dip before the slow rest, then an overshoot."""
+    (s²/ω² + 2ζ s/ω + 1)), times the resonance ω_r²/(s² + 2ζ_r ω_r s + ω_r²) where it is
+    on, on the plant's own rate-limited demand (linear between samples, as the plant takes
+    it); the shape real ArduPlane's TECS has: most of the step at once, then a dip before
+    the slow rest, then an overshoot.  The error is the lag's (and the resonance's) hold of
+    its input over δt = 0.01 s: measured 0.005 m/s without the resonance, 0.016 with."""
     from scipy import signal
 
-    p = PlantParams()
-    af = _realistic()
+    p = PlantParams(speed_resonance_freq_rad_s=resonance)
+    af = _realistic(speed_resonance_freq_rad_s=resonance)
     _, traj = _run(af, af.initial(0.0, 0.0, 100.0, 0.0, 20.0), PlaneDemand(0.0, 23.0, 100.0), 30.0)
     t = np.arange(len(traj) + 1) * DT
     dem = np.array([20.0] + [x.eas_demand_mps for x in traj]) - 20.0
     eas = np.array([20.0] + [x.eas_mps for x in traj]) - 20.0
     w, z, k = p.speed_mode_freq_rad_s, p.speed_mode_damping, p.speed_mode_zero_gain
     den = np.polymul([p.speed_lag_s, 1.0], [1.0 / w**2, 2.0 * z / w, 1.0])
+    if resonance > 0.0:
+        wr, zr = p.speed_resonance_freq_rad_s, p.speed_resonance_damping
+        den = np.polymul(den, [1.0 / wr**2, 2.0 * zr / wr, 1.0])
+    assert (traj[-1].speed_res != ()) == (resonance > 0.0)
     _, want, _ = signal.lsim(signal.lti([k / w**2, 0.0, 1.0], den), dem, t)
-    assert np.max(np.abs(eas - want)) < 0.01  # m/s: the lag's first-order hold at δt = 0.01
+    assert np.max(np.abs(eas - want)) < tol
     first_peak = int(np.argmax(eas[: round(4.0 / DT)]))
     dip = first_peak + int(np.argmin(eas[first_peak : first_peak + round(4.0 / DT)]))
     assert eas[first_peak] > 0.6 * 3.0 and eas[first_peak] - eas[dip] > 0.3
