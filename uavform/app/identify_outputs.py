@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from uavform.app.identify import SAMPLE_COLUMNS, IdentifyResult, model_response
-from uavform.frequency_response import speed_model_response
+from uavform.frequency_response import fit_resonance, resonance_response, speed_model_response
 from uavform.identification import GRAVITY_MPS2, Channel
 from uavform.profile import VehicleProfile, to_toml
 
@@ -192,33 +192,51 @@ def describe_response(result: IdentifyResult) -> str:
     return "\n".join(lines)
 
 
+def _ticks_125(lo: float, hi: float) -> tuple[list[float], list[str]]:
+    """Log-axis ticks at 1, 2, 5 × 10ⁿ within [lo, hi], labelled plainly."""
+    decades = 10.0 ** np.arange(np.floor(np.log10(lo)), np.ceil(np.log10(hi)) + 1)
+    ticks = [float(x) for x in np.outer(decades, (1.0, 2.0, 5.0)).ravel() if lo <= x <= hi]
+    return ticks, [f"{x:g}" for x in ticks]
+
+
 def write_response_plot(result: IdentifyResult, path: Path, title: str) -> None:
-    """frequency_response.png: gain and phase against frequency, the measured points and
-    the identified speed model's curve."""
+    """frequency_response.png: gain and phase against frequency, the measured points, the
+    identified speed model's curve and (≥ 3 points) that model times the resonance fitted to
+    the points."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
+    from matplotlib.ticker import NullFormatter
 
     pts = result.profile.speed_response
     f = np.array([p.freq_hz for p in pts])
     ff = np.geomspace(f.min() / 1.5, f.max() * 1.5, 400)
     g = speed_model_response(result.profile.speed, ff)
     fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
-    ax_g.loglog(ff, np.abs(g), "--", label="identified speed model")
-    ax_g.loglog(f, [p.gain for p in pts], "o", label="measured (sine dwells)")
+    ax_g.loglog(ff, np.abs(g), "--", color="C0", label="identified speed model")
+    ax_g.loglog(f, [p.gain for p in pts], "o", color="C1", label="measured (sine dwells)")
     ax_g.set_ylabel("gain |V / V_c|")
-    ax_p.semilogx(ff, np.degrees(np.angle(g)), "--", label="identified speed model")
-    ax_p.semilogx(f, [math.degrees(p.phase_rad) for p in pts], "o", label="measured")
+    ax_p.semilogx(ff, np.degrees(np.angle(g)), "--", color="C0", label="identified speed model")
+    if len(pts) >= 3:  # what uavform tune closes its loop through (tuning.speed_resonance)
+        fit = fit_resonance(result.profile.speed, pts)
+        gr = g * resonance_response(ff, fit.freq_rad_s, fit.damping, fit.delay_s)
+        label = (
+            f"× fitted resonance {fit.freq_rad_s / (2.0 * math.pi):.2f} Hz, ζ {fit.damping:.2f}, "
+            f"{1e3 * fit.delay_s:.0f} ms"
+        )
+        ax_g.loglog(ff, np.abs(gr), ":", color="C2", label=label)
+        ax_p.semilogx(ff, np.degrees(np.angle(gr)), ":", color="C2", label=label)
+    ax_p.semilogx(f, [math.degrees(p.phase_rad) for p in pts], "o", color="C1", label="measured")
     ax_p.set_ylabel("phase ∠(V / V_c) [°]")
     ax_p.set_xlabel("frequency [Hz]")
     measured = [p.gain for p in pts if p.gain > 0.0]
     if measured:  # a zero of the model (TECS's near 0.08 Hz) would squash the points
         ax_g.set_ylim(bottom=min(measured) / 4.0)
-    ax_p.xaxis.set_major_formatter(ScalarFormatter())
+    ax_p.set_xticks(*_ticks_125(ff[0], ff[-1]))  # the dwells are the points
     ax_p.xaxis.set_minor_formatter(NullFormatter())
-    ax_p.set_xticks(f, [f"{x:g}" for x in f])  # the dwells' frequencies
+    ax_g.set_yticks(*_ticks_125(*ax_g.get_ylim()))
+    ax_g.yaxis.set_minor_formatter(NullFormatter())
     for ax in (ax_g, ax_p):
         ax.grid(True, which="both")
         ax.legend(fontsize="small")
