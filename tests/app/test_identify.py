@@ -258,8 +258,11 @@ def test_a_unicycle_is_identified_without_an_altitude_channel():
 
 
 def test_cli_identifies_a_unicycle(tmp_path, capsys):
+    """With ``--step-margin 0.8`` (and the default 3 m/s step): speed steps of 0.8 × 2.5
+    m/s about the 2.5 m/s trim, the second speed 4.5 m/s."""
     out = tmp_path / "id"
-    args = ["identify", ROVER, "--vehicle", "follower", "--out", str(out), "--hold-s", "10"]
+    args = ["identify", ROVER, "--vehicle", "follower", "--out", str(out), "--hold-s", "10",
+            "--step-margin", "0.8"]  # fmt: skip
     assert main([*args, *(x for s in ROVER_SETS for x in ("--set", s))]) == 0
     captured = capsys.readouterr()
     profile = from_toml((out / "profile.toml").read_text())
@@ -268,7 +271,9 @@ def test_cli_identifies_a_unicycle(tmp_path, capsys):
     assert "altitude   none (a ground vehicle)" in captured.out
     with open(out / "steps.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert {r["segment"] for r in rows} >= {"speed up", "max turn left at 3.5 m/s"}
+    assert {r["segment"] for r in rows} >= {"speed up", "max turn left at 4.5 m/s"}
+    cmd = {r["segment"]: float(r["cmd_speed_mps"]) for r in rows}
+    assert (cmd["speed up"], cmd["speed down"]) == pytest.approx((4.5, 0.5))
     assert not {"climb", "descend"} & {r["segment"] for r in rows}
     assert {float(r["cmd_alt_m"]) for r in rows} == {0.0}
     data = (out / "identify.png").read_bytes()
@@ -380,6 +385,12 @@ def test_cli_writes_profile_steps_and_plot(tmp_path, capsys):
         (["--sine-dwells", "--dwell-freqs-hz", "0.1,0.1"], "--dwell-freqs-hz"),
         (["--dwell-amplitude-mps", "0.3"], "--dwell-amplitude-mps"),
         (["--dwell-freqs-hz", "0.3"], "--dwell-freqs-hz"),
+        (["--speed-step-mps", "x"], "--speed-step-mps"),
+        (["--speed-step-mps", "0"], "--speed-step-mps"),
+        (["--speed-step-mps", "inf"], "--speed-step-mps"),
+        (["--step-margin", "1.0"], "--step-margin"),
+        (["--step-margin", "nan"], "--step-margin"),
+        (["--step-margin", "0"], "--step-margin"),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys, args, field):

@@ -55,8 +55,13 @@ _MAVLINK_OPTS = ("mavlink", "firmware", "sysid", "clock", "speedup", "ideal", "h
                  "safe_mode", "trim")  # fmt: skip
 _EXTERNAL_ONLY = ("firmware", "sysid", "safe_mode", "trim")
 _SPAWNED_ONLY = ("ideal",)
-#: the plan's fields the sine-dwell options set
-_DWELL_NAMES = {"amplitude_mps": "--dwell-amplitude-mps", "freqs_hz": "--dwell-freqs-hz"}
+#: the plan's fields the step and sine-dwell options set
+_PLAN_NAMES = {
+    "amplitude_mps": "--dwell-amplitude-mps",
+    "freqs_hz": "--dwell-freqs-hz",
+    "speed_step_mps": "--speed-step-mps",
+    "margin": "--step-margin",
+}
 
 
 def _hold_s(text: str | None) -> float:
@@ -68,6 +73,23 @@ def _hold_s(text: str | None) -> float:
     if not lo <= x <= hi:
         raise InvalidValueError("--hold-s", text, f"a number of seconds in [{lo:g}, {hi:g}]")
     return x
+
+
+def _steps(args: argparse.Namespace) -> dict[str, Any]:
+    """The PlanSettings fields of ``--speed-step-mps`` and ``--step-margin`` (checked with
+    the plan, :class:`~uavform.step_plan.StepPlan`)."""
+    out: dict[str, Any] = {}
+    for opt, key, text, allowed in (
+        ("--speed-step-mps", "speed_step_mps", args.speed_step_mps, "a speed step in m/s > 0"),
+        ("--step-margin", "margin", args.step_margin, "a fraction within (0, 1)"),
+    ):
+        if text is None:
+            continue
+        try:
+            out[key] = float(text)
+        except ValueError:
+            raise InvalidValueError(opt, text, allowed) from None
+    return out
 
 
 def _dwells(args: argparse.Namespace) -> dict[str, Any]:
@@ -125,7 +147,7 @@ def _check_plan(
     dt_s: float,
 ) -> IdentifyPlan:
     """The plan about ``trim``; a bad one names the option or field (``names``) at fault."""
-    names = {**_DWELL_NAMES, **names}
+    names = {**_PLAN_NAMES, **names}
     try:  # the plan is checked before anything is created or flown
         return settings.identify_plan(trim, spec.limits, dt_s)
     except InvalidValueError as e:
@@ -136,7 +158,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from uavform.app import config
 
     hold_s = _hold_s(args.hold_s)
-    dwells = _dwells(args)
+    steps, dwells = _steps(args), _dwells(args)
     via = args.via or ("mavlink" if args.mavlink is not None else "lockstep")
     if via == "lockstep":
         for opt in _given(args, _MAVLINK_OPTS):
@@ -150,7 +172,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     at = f"vehicles.{spec.id}.initial"
     trim = HoldCommand(trim_speed_mps(spec), 0.0, spec.initial.alt_m)
     settings = PlanSettings(hold_s=hold_s, altitude=spec.kind is VehicleKind.FIXED_WING,
-                            **dwells)  # fmt: skip
+                            **steps, **dwells)  # fmt: skip
     config_names = {"trim.speed_mps": f"{at}.speed_mps", "trim.alt_m": f"{at}.alt_m"}
     if via == "mavlink":
         return _identify_mavlink(args, scenario, spec, settings, trim, config_names)
@@ -383,6 +405,17 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
         "--hold-s", default=None,
         help=f"seconds each step is held (default {PlanSettings().hold_s:g}, "
         f"{HOLD_S_RANGE[0]:g}-{HOLD_S_RANGE[1]:g})",
+    )  # fmt: skip
+    i.add_argument(
+        "--speed-step-mps", default=None, metavar="S",
+        help=f"the speed steps' size (default {PlanSettings().speed_step_mps:g} m/s; at most "
+        "the margin of the room to the speed limits)",
+    )  # fmt: skip
+    i.add_argument(
+        "--step-margin", default=None, metavar="M",
+        help=f"the fraction of the room from the trim to each limit a step may use (default "
+        f"{PlanSettings().margin:g}; a rover's 1 m/s at 0-5 m/s is too small to show "
+        "ATC_ACCEL_MAX's slope: 0.8)",
     )  # fmt: skip
     i.add_argument("--quiet", action="store_true", help="no progress output")
     d = i.add_argument_group("sine dwells of the speed channel (its frequency response)")
