@@ -196,13 +196,16 @@ def test_a_rover_waits_still_in_guided_until_t0_a_plane_flies_its_first_command(
 def test_c3_follows_a_turning_rover_on_real_ardurover_sitl(tmp_path):
     """Both rovers real ArduRover SITL (rover.parm defaults), armed in parallel and held
     still in GUIDED until t = 0; the C3 follower starts 5 m short of its 10 m slot, at rest,
-    and holds it through four 90° turns of the leader.  Bounds from the runs in
-    docs/flight.md (RMS e_l 0.045-0.048 m, max 0.17-0.22 m, RMS e_η 0.022 rad, max 0.076-
-    0.079 rad; acquisition 6.6-6.7 s), on vehicle time (the run clock), ≈ 3× on the range,
-    1.5× on the bearing (its RMS is C3's own transient at the turns: 0.025 rad in lockstep);
-    the failures they catch: the 0 ↔ 5 m/s speed limit cycle without the hold mapping's
-    ±1 m/s² clip (RMS 1.5 m, max 2.8 m, e_η 0.040 rad), the turn chatter of a 0.5 s
-    dead-time compensation (RMS 0.18 m, e_η 0.051 rad, turn command at its limit)."""
+    and holds it through four 90° turns of the leader, its hold mapping from the real
+    firmware's profile (configs/profiles/ardurover_real_sitl.toml).  Bounds from the runs in
+    docs/flight.md (RMS e_l 0.067-0.068 m, max 0.30-0.33 m, RMS e_η 0.0298-0.0300 rad, max
+    0.095-0.097 rad; acquisition 6.4-6.5 s; the earlier hand mapping 0.046 / 0.18 / 0.022),
+    on vehicle time (the run clock), ≈ 2× on the range, 1.2× on the bearing (its RMS is C3's
+    own transient at the turns and the turn channel's over-predicted dead time: 0.032 rad in
+    lockstep); the failures they catch: the 0 ↔ 5 m/s speed limit cycle without the hold
+    mapping's rate clip (RMS 1.5 m, max 2.8 m, e_η 0.040 rad), the turn chatter of a 0.5 s
+    dead-time compensation with a 0.2 s turn lead (RMS 0.18 m, e_η 0.051 rad, turn command
+    at its limit)."""
     out = tmp_path / "run"
     args = ["simulate", str(config.resolve(ROVER_CFG)), "--via", "mavlink", "--speedup", "4",
             "--out", str(out), "--quiet", "--no-plots"]  # fmt: skip
