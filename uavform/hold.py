@@ -55,8 +55,13 @@ class HoldMappingSettings:
     turn_rate_gain: float = 0.0  # k_ω
     turn_filter_s: float = 0.05  # time constant of the ω̇_d filter (0 = raw difference)
     speed_ref_bleed_s: float = 0.0  # 0 = off
-    #: assumed autopilot dead time d̂ to compensate by prediction (uavform.prediction); 0 = off
+    #: assumed autopilot dead time d̂ to compensate by prediction (uavform.prediction): the
+    #: controller acts on the state predicted this far ahead; 0 = off
     dead_time_s: float = 0.0
+    #: the speed channel's own dead time where it is longer than ``dead_time_s`` (the turn
+    #: channel's): the predictor takes each channel's in-flight commands at its own dead
+    #: time (uavform.prediction.channel_terms); 0 = ``dead_time_s`` for both
+    speed_dead_time_s: float = 0.0
     #: the speed rates the autopilot can fly (ArduPlane TECS ≈ +1.2 / -0.8 m/s²): V̇_k is
     #: clipped to them before integration, so V_ref never runs ahead of the vehicle; 0 = off
     max_accel_mps2: float = 0.0
@@ -76,16 +81,26 @@ class HoldMappingSettings:
             "turn_filter_s",
             "speed_ref_bleed_s",
             "dead_time_s",
+            "speed_dead_time_s",
             "max_accel_mps2",
             "max_decel_mps2",
             "accel_ref_mps",
         ):
             if getattr(self, name) < 0.0:
                 raise InvalidValueError(name, getattr(self, name), ">= 0")
-        if self.dead_time_s > MAX_DEAD_TIME_S:
+        for name in ("dead_time_s", "speed_dead_time_s"):
+            if getattr(self, name) > MAX_DEAD_TIME_S:
+                raise InvalidValueError(
+                    name, getattr(self, name),
+                    f"at most {MAX_DEAD_TIME_S:g} s (autopilots show tenths of a second)",
+                )  # fmt: skip
+        if self.speed_dead_time_s > 0.0 and not (
+            self.dead_time_s > 0.0 and self.speed_dead_time_s >= self.dead_time_s
+        ):
             raise InvalidValueError(
-                "dead_time_s", self.dead_time_s,
-                f"at most {MAX_DEAD_TIME_S:g} s (autopilots show tenths of a second)",
+                "speed_dead_time_s", self.speed_dead_time_s,
+                f"0, or >= dead_time_s ({self.dead_time_s:g} s, the predicted horizon) with "
+                "dead_time_s > 0",
             )  # fmt: skip
 
 

@@ -6,7 +6,9 @@ stale information; its delay margin is small (bench/margins.py).  The remedy is 
 (Smith's idea, in state form): the controller is evaluated at t + d, on
 
 - the follower's own state propagated through the commands already sent but not yet acting
-  (they are known: the agent sent them), with the assumed autopilot model, and
+  (they are known: the agent sent them), with the assumed autopilot model — each channel's
+  at its own dead time where the speed channel's is the longer (:func:`channel_terms`;
+  the horizon is then the turn channel's, the speed's extra delay left to its lead), and
 - the leader's state extrapolated by d on a constant-speed, constant-turn-rate arc
   (:func:`extrapolate`; C3 extrapolates its own pose-only leader estimate internally).
 
@@ -79,6 +81,19 @@ def predict_own_terms(
         state.speed_rate_mps2,
         state.turn_accel_rad_s2,
     )
+
+
+def channel_terms(in_flight: Sequence[tuple[float, ...]], horizon: int) -> list[tuple[float, ...]]:
+    """The ``horizon`` steps' terms when the speed channel's dead time is longer: the
+    queue ``in_flight`` holds the last n ≥ ``horizon`` commands' ``HoldingStep.planar_terms``
+    (oldest first, one per δT); at step k ahead the speed channel flies the command sent
+    n − k periods ago, the turn channel the one sent ``horizon`` − k periods ago (its speed
+    term is the first, V_c; the rest are ω_c's)."""
+    n = len(in_flight)
+    if not 0 <= horizon <= n:
+        raise ValueError(f"horizon: got {horizon}; allowed: within [0, {n}]")
+    off = n - horizon
+    return [(in_flight[k][0], *in_flight[off + k][1:]) for k in range(horizon)]
 
 
 def predictor_model(tau_speed_s: float, tau_turn_s: float, dt_s: float) -> HoldingStep:

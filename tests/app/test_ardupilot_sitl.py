@@ -197,15 +197,15 @@ def test_c3_follows_a_turning_rover_on_real_ardurover_sitl(tmp_path):
     """Both rovers real ArduRover SITL (rover.parm defaults), armed in parallel and held
     still in GUIDED until t = 0; the C3 follower starts 5 m short of its 10 m slot, at rest,
     and holds it through four 90° turns of the leader, its hold mapping from the real
-    firmware's profile (configs/profiles/ardurover_real_sitl.toml).  Bounds from the runs in
-    docs/flight.md (RMS e_l 0.067-0.068 m, max 0.30-0.33 m, RMS e_η 0.0298-0.0300 rad, max
-    0.095-0.097 rad; acquisition 6.4-6.5 s; the earlier hand mapping 0.046 / 0.18 / 0.022),
-    on vehicle time (the run clock), ≈ 2× on the range, 1.2× on the bearing (its RMS is C3's
-    own transient at the turns and the turn channel's over-predicted dead time: 0.032 rad in
-    lockstep); the failures they catch: the 0 ↔ 5 m/s speed limit cycle without the hold
-    mapping's rate clip (RMS 1.5 m, max 2.8 m, e_η 0.040 rad), the turn chatter of a 0.5 s
-    dead-time compensation with a 0.2 s turn lead (RMS 0.18 m, e_η 0.051 rad, turn command
-    at its limit)."""
+    firmware's profile (configs/profiles/ardurover_real_sitl.toml, each channel's dead
+    time).  Bounds from the runs in docs/flight.md (RMS e_l 0.048-0.050 m, max 0.19-0.21 m,
+    RMS e_η 0.023 rad, max 0.084 rad; acquisition ≈ 6.5 s; one dead time for both channels
+    0.068 / 0.31 / 0.030, the earlier hand mapping 0.046 / 0.18 / 0.022), on vehicle time
+    (the run clock), ≈ 3× on the range, 1.5× on the bearing (its RMS is C3's own transient
+    at the turns: 0.025 rad in lockstep); the failures they catch: the 0 ↔ 5 m/s speed
+    limit cycle without the hold mapping's rate clip (RMS 1.5 m, max 2.8 m, e_η 0.040 rad),
+    the turn chatter of a 0.5 s dead-time compensation with a 0.2 s turn lead (RMS 0.18 m,
+    e_η 0.051 rad, turn command at its limit)."""
     out = tmp_path / "run"
     args = ["simulate", str(config.resolve(ROVER_CFG)), "--via", "mavlink", "--speedup", "4",
             "--out", str(out), "--quiet", "--no-plots"]  # fmt: skip

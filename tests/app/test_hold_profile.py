@@ -9,6 +9,8 @@ from uavform.profile import from_toml
 
 CFG = config.resolve("jsbsim/j3cub_c2_turns")
 PROFILE = config.CONFIG_ROOT / "profiles" / "j3cub.toml"
+ROVER = config.resolve("flight/ardurover_c3_turns")
+ROVER_PROFILE = config.CONFIG_ROOT / "profiles" / "ardurover_real_sitl.toml"
 
 
 def test_the_profile_sets_lead_dead_time_and_rates():
@@ -27,6 +29,26 @@ def test_the_profile_sets_lead_dead_time_and_rates():
 def test_keys_beside_the_profile_override_it():
     sc = config.load(CFG, ["formation.wing.controller.hold.dead_time_s=0.3"])
     assert sc.follower("wing").controller.hold.dead_time_s == 0.3
+    # a dead time given beside a per-channel profile is both channels'
+    hold = config.load(ROVER, ["formation.follower.controller.hold.dead_time_s=0.5"])
+    assert hold.follower("follower").controller.hold.speed_dead_time_s == 0.0
+
+
+def test_per_channel_dead_times_from_the_profile():
+    """``dead_times = "per_channel"`` (the rover config): the turn channel's dead time is
+    the predicted horizon, the speed channel's (the longer) its in-flight commands' delay;
+    the default, "longest", predicts both over the longer (J3Cub: 0.62 s, its speed's)."""
+    prof = from_toml(ROVER_PROFILE.read_text(encoding="utf-8"))
+    hold = config.load(ROVER).follower("follower").controller.hold
+    assert hold.dead_time_s == prof.turn_rate.dead_time_s
+    assert hold.speed_dead_time_s == prof.speed.dead_time_s > hold.dead_time_s
+    longest = config.load(ROVER, ['formation.follower.controller.hold.dead_times="longest"'])
+    h = longest.follower("follower").controller.hold
+    assert (h.dead_time_s, h.speed_dead_time_s) == (prof.speed.dead_time_s, 0.0)
+    with pytest.raises(config.ConfigError) as err:
+        config.load(ROVER, ['formation.follower.controller.hold.dead_times="each"'])
+    assert err.value.field == "formation.follower.controller.hold.dead_times"
+    assert err.value.allowed == "longest | per_channel"
 
 
 def test_a_missing_or_bad_profile_names_the_key(tmp_path):

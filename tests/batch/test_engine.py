@@ -144,6 +144,7 @@ def test_campaign_metrics_match_the_rows():
         ("thesis/ch5_dmpc_chain5", [], "controller.type = 'DMPC'"),
         ("thesis/ch6_651_tracking", [], "set_heading_rad"),
         ("fleet/uav_vee3", [], "successor"),
+        ("flight/ardurover_c3_turns", [], "hold.speed_dead_time_s"),
     ],
 )
 def test_what_the_kernel_does_not_cover_is_named(name, sets, reason):

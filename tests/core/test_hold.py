@@ -104,3 +104,19 @@ def test_a_non_finite_command_is_refused_naming_the_field():
     with pytest.raises(InvalidValueError) as err:
         m.map(ExtendedInput(0.0, 0.0), state(), math.nan, m.reset(state()))
     assert err.value.field == "alt_m"
+
+
+@pytest.mark.parametrize(
+    ("kw", "allowed"),
+    [
+        ({"speed_dead_time_s": 0.4}, "dead_time_s > 0"),  # no horizon to predict over
+        ({"dead_time_s": 0.3, "speed_dead_time_s": 0.2}, ">= dead_time_s"),
+        ({"dead_time_s": 0.3, "speed_dead_time_s": 11.0}, "at most 10"),
+        ({"speed_dead_time_s": -0.1}, ">= 0"),
+    ],
+)
+def test_a_speed_dead_time_needs_a_shorter_horizon(kw, allowed):
+    with pytest.raises(InvalidValueError) as err:
+        HoldMappingSettings(**kw)
+    assert err.value.field == "speed_dead_time_s" and allowed in err.value.allowed
+    assert HoldMappingSettings(dead_time_s=0.1, speed_dead_time_s=0.4).speed_dead_time_s == 0.4

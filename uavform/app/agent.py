@@ -27,7 +27,7 @@ from uavform.controllers.base import ControllerStep, ExtendedInput, LeaderPlan
 from uavform.governor import GovernorMemory, govern
 from uavform.hold import HoldMapper
 from uavform.kinematics import relative_polar
-from uavform.prediction import extrapolate, predict_own_terms, predictor_model
+from uavform.prediction import channel_terms, extrapolate, predict_own_terms, predictor_model
 from uavform.scenario import FollowerSpec, ScheduleSegment
 from uavform.supervision import (
     LinkMode,
@@ -70,6 +70,7 @@ class FollowerAgent:
         "link_mode",
         "memory",
         "metrics_from_s",
+        "n_horizon",
         "name",
         "period_s",
         "plan_dt_s",
@@ -148,6 +149,10 @@ class FollowerAgent:
         # dead-time compensation: the commands sent within the assumed dead time
         hold = spec.controller.hold
         n_delay = round(hold.dead_time_s / spec.controller.period_s)
+        #: the predicted horizon (periods); the queue is longer when the speed channel's
+        #: dead time is (prediction.channel_terms)
+        self.n_horizon = n_delay
+        n_queue = max(n_delay, round(hold.speed_dead_time_s / spec.controller.period_s))
         # (before the first command, assume the vehicle holds what it is doing); kept as
         # the predictor's terms of each command (its own products, computed once)
         self.predictor = (
@@ -157,8 +162,8 @@ class FollowerAgent:
         )
         self.in_flight: deque[tuple[float, ...]] | None = (
             deque(
-                [self.predictor.planar_terms(own.speed_mps, own.turn_rate_rad_s)] * n_delay,
-                maxlen=n_delay,
+                [self.predictor.planar_terms(own.speed_mps, own.turn_rate_rad_s)] * n_queue,
+                maxlen=n_queue,
             )
             if self.predictor is not None
             else None
@@ -186,7 +191,9 @@ class FollowerAgent:
         in_flight, pred = self.in_flight, self.predictor
         st_ctrl, t_ctrl = st, t
         if in_flight is not None and pred is not None:  # the law where the command acts
-            st_ctrl = predict_own_terms(st, in_flight, self.period_s, pred)
+            n = self.n_horizon
+            terms = in_flight if len(in_flight) == n else channel_terms(in_flight, n)
+            st_ctrl = predict_own_terms(st, terms, self.period_s, pred)
             t_ctrl = t + (st_ctrl.t_s - st.t_s)
             if self.leader_kind is not Pose:
                 lst = extrapolate(lst, st_ctrl.t_s - lst.t_s)

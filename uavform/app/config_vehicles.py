@@ -58,17 +58,25 @@ def _jsbsim_settings(
     return settings
 
 
+#: how a profile's two dead times become the mapping's (``hold.dead_times``)
+DEAD_TIMES = ("longest", "per_channel")
+
+
 def _hold_settings(
     raw: Any, path: str, base_dir: Path | None, period_s: float
 ) -> HoldMappingSettings:
     """A controller's hold mapping; ``profile = "FILE"`` (a `uavform identify` profile,
-    relative to the scenario's directory) supplies the lead time constants, the dead time
-    to compensate and the speed-rate limits — keys given beside it override the profile."""
+    relative to the scenario's directory) supplies the lead time constants, the dead times
+    to compensate (``dead_times``: :data:`DEAD_TIMES`) and the speed-rate limits — keys
+    given beside it override the profile."""
     if not isinstance(raw, Mapping) or "profile" not in raw:
         return build(HoldMappingSettings, raw, path)
     from uavform.profile import from_toml
 
-    rest = {k: v for k, v in raw.items() if k != "profile"}
+    rest = {k: v for k, v in raw.items() if k not in ("profile", "dead_times")}
+    dead_times = raw.get("dead_times", "longest")
+    if dead_times not in DEAD_TIMES:
+        raise ConfigError(f"{path}.dead_times", dead_times, " | ".join(DEAD_TIMES))
     ppath = f"{path}.profile"
     name = _convert(str, raw["profile"], ppath)
     file = Path(name) if base_dir is None else base_dir / name
@@ -84,14 +92,26 @@ def _hold_settings(
     # a rate-limited speed channel answers a small correction ΔV in about ΔV / a on top of
     # its lag: the lead uses that equivalent lag for a correction of LEAD_SPEED_STEP_MPS
     tau_v = sp.tau_s + sp.rate_lag_s(LEAD_SPEED_STEP_MPS)
+    # a dead time under half a control period is not compensated (nothing to predict).
+    # "longest": both channels predicted over the longer dead time; "per_channel": where
+    # the speed channel's is the longer, over the turn channel's, the speed channel's
+    # in-flight commands taken at its own (HoldMappingSettings.speed_dead_time_s)
+    dead = max(sp.dead_time_s, tr.dead_time_s)
+    dead = dead if dead >= 0.5 * period_s else 0.0
+    turn_dead = tr.dead_time_s if tr.dead_time_s >= 0.5 * period_s else 0.0
+    per_channel = (
+        dead_times == "per_channel"
+        and 0.0 < turn_dead < sp.dead_time_s
+        and round(turn_dead / period_s) < round(sp.dead_time_s / period_s)
+    )
     base: dict[str, Any] = {
         "tau_speed_s": tau_v,
         "tau_turn_s": tr.tau_s,
-        # a dead time under half a control period is not compensated (nothing to predict)
-        "dead_time_s": dead
-        if (dead := max(sp.dead_time_s, tr.dead_time_s)) >= 0.5 * period_s
-        else 0.0,
+        "dead_time_s": turn_dead if per_channel else dead,
+        "speed_dead_time_s": sp.dead_time_s if per_channel else 0.0,
     }
+    if "dead_time_s" in rest and "speed_dead_time_s" not in rest:
+        base["speed_dead_time_s"] = 0.0  # a dead time given beside the profile: for both
     if sp.rate_up_mps2 is not None:
         base["max_accel_mps2"] = sp.rate_up_mps2
         if sp.rate_ref_mps is not None:  # TECS's up rate: ∝ 1/V about the profile's speed

@@ -68,6 +68,8 @@ def check_batchable(s: Scenario) -> None:
             raise NotBatchable(f"{at}: link supervision / fallback")
         if f.successor:
             raise NotBatchable(f"{at}.successor")
+        if f.controller.hold.speed_dead_time_s > 0.0:
+            raise NotBatchable(f"{at}.controller.hold.speed_dead_time_s")
 
 
 def structure_key(s: Scenario) -> tuple[Any, ...]:
