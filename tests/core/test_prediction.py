@@ -35,6 +35,13 @@ def test_extrapolate_is_the_exact_arc():
     assert (straight.north_m, straight.east_m) == pytest.approx((0.0, 20.0), abs=1e-12)
 
 
+def _assert_same(pred: VehicleState, later: VehicleState) -> None:
+    assert pred.t_s == pytest.approx(later.t_s)
+    assert (pred.north_m, pred.east_m) == pytest.approx((later.north_m, later.east_m), abs=1e-9)
+    assert pred.speed_mps == pytest.approx(later.speed_mps, abs=1e-12)
+    assert pred.turn_rate_rad_s == pytest.approx(later.turn_rate_rad_s, abs=1e-12)
+
+
 def test_predict_own_matches_a_delayed_vehicle():
     """A vehicle with dead time d reaches, d later, the state its in-flight commands imply."""
     p = HoldingParams(1.0, 0.5, 0.0, 0.0, dead_time_s=0.3)
@@ -53,10 +60,7 @@ def test_predict_own_matches_a_delayed_vehicle():
         v.send(HoldCommand(25.0, 0.0, 100.0))  # later commands do not matter yet
         v.advance()
     later = v.latest_state()
-    assert pred.t_s == pytest.approx(later.t_s)
-    assert (pred.north_m, pred.east_m) == pytest.approx((later.north_m, later.east_m), abs=1e-9)
-    assert pred.speed_mps == pytest.approx(later.speed_mps, abs=1e-12)
-    assert pred.turn_rate_rad_s == pytest.approx(later.turn_rate_rad_s, abs=1e-12)
+    _assert_same(pred, later)
 
 
 @pytest.mark.parametrize(("n_speed", "n_turn"), [(4, 1), (4, 2), (3, 3)])
@@ -94,10 +98,7 @@ def test_channel_terms_predict_a_vehicle_with_a_dead_time_per_channel(n_speed, n
         v.send(acting(j))
         v.advance()
     later = v.latest_state()
-    assert pred.t_s == pytest.approx(later.t_s)
-    assert (pred.north_m, pred.east_m) == pytest.approx((later.north_m, later.east_m), abs=1e-9)
-    assert pred.speed_mps == pytest.approx(later.speed_mps, abs=1e-12)
-    assert pred.turn_rate_rad_s == pytest.approx(later.turn_rate_rad_s, abs=1e-12)
+    _assert_same(pred, later)
     # predicted with both channels at the speed channel's delay instead: not the vehicle
     if n_speed != n_turn:
         wrong = predict_own_terms(now, queue[:n_turn], dt, model)
