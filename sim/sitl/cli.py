@@ -13,12 +13,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim.sitl.cli_values import num, parse_physical
 from sim.sitl.config import (
     DEFAULT_JSBSIM_AIRCRAFT,
     JSBSIM_PHYSICS_DT_S,
     Firmware,
     GeoPoint,
-    PlantParams,
     SitlConfig,
 )
 from sim.sitl.firmware import (
@@ -29,10 +29,7 @@ from sim.sitl.firmware import (
     PlaneEmulator,
 )
 from sim.sitl.server import SitlServer
-from sim.vehicle import InitialState
 from uavform.errors import InvalidValueError
-from uavform.models import HoldingParams
-from uavform.types import VehicleLimits
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -111,35 +108,6 @@ class _Opts:
     control_stdin: bool = False
 
 
-def _num(name: str, text: str, allowed: str, *, integer: bool = False) -> float:
-    try:
-        v = int(text) if integer else float(text)
-    except (TypeError, ValueError):
-        raise InvalidValueError(name, text, allowed) from None
-    if not math.isfinite(v):
-        raise InvalidValueError(name, text, allowed)
-    return v
-
-
-def _tuple(name: str, text: str | None, n_min: int, n_max: int, allowed: str) -> list[float] | None:
-    if text is None:
-        return None
-    parts = str(text).split(",")
-    if not n_min <= len(parts) <= n_max:
-        raise InvalidValueError(name, text, allowed)
-    try:
-        return [_num(name, p, allowed) for p in parts]
-    except InvalidValueError:
-        raise InvalidValueError(name, text, allowed) from None
-
-
-def _physical(name: str, text: str, allowed: str, cls: type, values: list[float]):
-    try:
-        return cls(*values)
-    except InvalidValueError as exc:
-        raise InvalidValueError(name, text, f"{allowed} ({exc.field}: {exc.allowed})") from None
-
-
 def _check_tlog(path: str) -> None:
     """``--tlog`` names a file to write: not a directory, in an existing directory."""
     p = Path(path)
@@ -150,41 +118,6 @@ def _check_tlog(path: str) -> None:
         raise InvalidValueError("--tlog", path, f"a file in an existing directory ({parent})")
     if not os.access(parent, os.W_OK):
         raise InvalidValueError("--tlog", path, f"a file in a writable directory ({parent})")
-
-
-def _parse_physical(args: argparse.Namespace):
-    """(initial, limits, params, plant) from --initial, --limits, --time-constants,
-    --roll-limit-deg (None where not given)."""
-    initial = limits = params = plant = None
-    allowed = "N,E,ALT,HEADING,SPEED[,TURN] numbers (m, m, m, rad, m/s, rad/s)"
-    vals = _tuple("--initial", getattr(args, "initial", None), 5, 6, allowed)
-    if vals is not None:
-        initial = _physical("--initial", args.initial, allowed, InitialState, vals)
-    allowed = "MINV,MAXV,MAXW[,CLIMB,SINK] numbers, MAXV > MINV, the others > 0"
-    vals = _tuple("--limits", getattr(args, "limits", None), 3, 5, allowed)
-    if vals is not None:
-        limits = _physical("--limits", args.limits, allowed, VehicleLimits, vals)
-    allowed = "TV,TW,THA,THB seconds >= 0 (THA, THB both > 0 or both 0)"
-    vals = _tuple("--time-constants", getattr(args, "time_constants", None), 4, 4, allowed)
-    if vals is not None:
-        params = _physical("--time-constants", args.time_constants, allowed, HoldingParams, vals)
-    kw: dict[str, float] = {}
-    text = getattr(args, "roll_limit_deg", None)
-    if text is not None:
-        allowed = "a bank limit in (0, 80) degrees"
-        deg = _num("--roll-limit-deg", text, allowed)
-        if not 0.0 < deg < 80.0:
-            raise InvalidValueError("--roll-limit-deg", text, allowed)
-        kw["roll_limit_rad"] = math.radians(deg)
-    allowed = "W,ZETA: a frequency > 0 rad/s and a damping within (0, 1)"
-    vals = _tuple("--speed-resonance", getattr(args, "speed_resonance", None), 2, 2, allowed)
-    if vals is not None:
-        if not (vals[0] > 0.0 and 0.0 < vals[1] < 1.0):
-            raise InvalidValueError("--speed-resonance", args.speed_resonance, allowed)
-        kw |= dict(speed_resonance_freq_rad_s=vals[0], speed_resonance_damping=vals[1])
-    if kw:
-        plant = PlantParams(**kw)
-    return initial, limits, params, plant
 
 
 def _parse_model(text: str) -> tuple[str, str]:
@@ -251,31 +184,31 @@ def _parse(args: argparse.Namespace) -> _Opts:
     if len(parts) != 3:
         raise InvalidValueError("--home", args.home, home_allowed)
     try:
-        lat, lon, alt = (_num("--home", p, home_allowed) for p in parts)
+        lat, lon, alt = (num("--home", p, home_allowed) for p in parts)
     except InvalidValueError:
         raise InvalidValueError("--home", args.home, home_allowed) from None
     try:
         home = GeoPoint(lat, lon, alt)
     except InvalidValueError:
         raise InvalidValueError("--home", args.home, home_allowed) from None
-    count = int(_num("--count", args.count, "an integer in [1, 250]", integer=True))
+    count = int(num("--count", args.count, "an integer in [1, 250]", integer=True))
     if not 1 <= count <= 250:
         raise InvalidValueError("--count", args.count, "an integer in [1, 250]")
-    port = int(_num("--port", args.port, "an integer in [1, 65535]", integer=True))
+    port = int(num("--port", args.port, "an integer in [1, 65535]", integer=True))
     if not (port >= 1 and port + count - 1 <= 65535):
         raise InvalidValueError("--port", args.port, f"an integer in [1, {65536 - count}]")
-    sysid = int(_num("--sysid", args.sysid, "an integer in [1, 255]", integer=True))
+    sysid = int(num("--sysid", args.sysid, "an integer in [1, 255]", integer=True))
     if not (sysid >= 1 and sysid + count - 1 <= 255):
         raise InvalidValueError("--sysid", args.sysid, f"an integer in [1, {256 - count}]")
-    speedup = _num("--speedup", args.speedup, "a number in (0, 1000]")
+    speedup = num("--speedup", args.speedup, "a number in (0, 1000]")
     if not 0.0 < speedup <= 1000.0:
         raise InvalidValueError("--speedup", args.speedup, "a number in (0, 1000]")
-    prearm = _num("--prearm-s", args.prearm_s, "a number >= 0")
+    prearm = num("--prearm-s", args.prearm_s, "a number >= 0")
     if prearm < 0.0:
         raise InvalidValueError("--prearm-s", args.prearm_s, "a number >= 0")
     duration = None
     if args.duration is not None:
-        duration = _num("--duration", args.duration, "a number of seconds > 0")
+        duration = num("--duration", args.duration, "a number of seconds > 0")
         if duration <= 0.0:
             raise InvalidValueError("--duration", args.duration, "a number of seconds > 0")
     key = None
@@ -295,7 +228,7 @@ def _parse(args: argparse.Namespace) -> _Opts:
             raise InvalidValueError(
                 "--signing-key", args.signing_key, "a file of exactly 32 bytes (or 64 hex digits)"
             )
-    initial, limits, params, plant = _parse_physical(args)
+    initial, limits, params, plant = parse_physical(args)
     hold_initial = bool(getattr(args, "hold_initial", False))
     if hold_initial and firmware is not Firmware.ARDUPLANE:
         raise InvalidValueError("--hold-initial", "set", "only with --firmware arduplane")

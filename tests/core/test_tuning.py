@@ -20,6 +20,7 @@ from uavform.errors import InvalidValueError
 from uavform.hold import HoldMapper, HoldMappingSettings
 from uavform.models import HoldingParams, HoldingStep
 from uavform.profile import AltitudeModel, SpeedModel, TurnRateModel, VehicleProfile
+from uavform.speed_channel import speed_channel, speed_resonance
 from uavform.types import FormationSetpoint, VehicleLimits, VehicleState
 
 SLOT = FormationSetpoint(100.0, 5 * math.pi / 4)
@@ -315,7 +316,7 @@ def test_a_tecs_like_speed_channel_is_linearised_with_its_mode() -> None:
         mode_zero_gain=2.2,
     )  # fmt: skip
     prof = profile(**tecs)
-    b = tuning.speed_channel(prof.speed)
+    b = speed_channel(prof.speed)
     sys_ = control.ss(b.a, b.b, b.c, b.d)
     f = np.array([0.03, 0.08, 0.2, 0.45, 1.0, 3.0])
     got = np.array([complex(sys_(2j * math.pi * x)) for x in f])
@@ -352,10 +353,10 @@ def test_a_measured_speed_response_adds_its_resonance_to_the_loop() -> None:
         ResponsePoint(x, abs(v), float(np.angle(v)), 1.0, 0.2) for x, v in zip(f, g, strict=True)
     )
     measured = dataclasses.replace(mode, speed_response=pts)
-    res = tuning.speed_resonance(measured.speed, measured.speed_response)
+    res = speed_resonance(measured.speed, measured.speed_response)
     assert res is not None and res.freq_rad_s == pytest.approx(4.76, rel=1e-3)
-    assert tuning.speed_resonance(mode.speed, pts[:2]) is None  # too few points: the model
-    b = tuning.speed_channel(measured.speed, measured.speed_response)
+    assert speed_resonance(mode.speed, pts[:2]) is None  # too few points: the model
+    b = speed_channel(measured.speed, measured.speed_response)
     sys_ = control.ss(b.a, b.b, b.c, b.d)
     got = np.array([complex(sys_(2j * math.pi * x)) for x in f])
     np.testing.assert_allclose(got, g, rtol=1e-4)

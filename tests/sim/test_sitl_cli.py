@@ -11,7 +11,7 @@ import sys
 import pytest
 from pymavlink import mavutil
 
-from sim.sitl import cli
+from sim.sitl import cli, cli_values
 
 # MAVLink 2 from the first packet: mavutil otherwise starts in v1 and, on the first v2 packet,
 # swaps its MAVLink object — which drops a signing set-up done before that.
@@ -73,10 +73,10 @@ def test_speed_resonance_reaches_the_plant_with_the_bank_limit() -> None:
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
     args = parser.parse_args([*BASE, "--speed-resonance", "4.68,0.14", "--roll-limit-deg", "30"])
-    plant = cli._parse_physical(args)[3]
+    plant = cli_values.parse_physical(args)[3]
     assert (plant.speed_resonance_freq_rad_s, plant.speed_resonance_damping) == (4.68, 0.14)
     assert plant.roll_limit_rad == pytest.approx(0.5235987755982988)
-    assert cli._parse_physical(parser.parse_args(BASE))[3] is None  # the default plant: none
+    assert cli_values.parse_physical(parser.parse_args(BASE))[3] is None  # the default plant: none
 
 
 def test_short_signing_key_is_refused(tmp_path, capsys) -> None:

@@ -117,6 +117,7 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from (for tune.json)."""
     from uavform import tuning
     from uavform.app import config
+    from uavform.speed_channel import speed_resonance
 
     factor = _float_arg("--margin-factor", args.margin_factor, "a number > 0, e.g. 2.0")
     path = config.resolve(args.config)
@@ -170,7 +171,7 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         "profile_vehicle": prof.vehicle,
         "dead_time_s": dict(zip(tuning.CHANNELS, problem.dead_times_s, strict=True)),
         "speed_resonance": None
-        if (res := tuning.speed_resonance(prof.speed, prof.speed_response)) is None
+        if (res := speed_resonance(prof.speed, prof.speed_response)) is None
         else dataclasses.asdict(res),
         "speed_response_points": len(prof.speed_response),
         "margin_factor": factor,

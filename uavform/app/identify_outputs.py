@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from uavform.app.identify import SAMPLE_COLUMNS, IdentifyResult, model_response
-from uavform.frequency_response import fit_resonance, resonance_response, speed_model_response
+from uavform.frequency_response import resonance_response, speed_model_response
 from uavform.identification import GRAVITY_MPS2, Channel
 from uavform.profile import VehicleProfile, to_toml
+from uavform.speed_channel import speed_resonance
 
 #: columns of frequency_response.csv
 RESPONSE_COLUMNS = (
@@ -218,8 +219,8 @@ def write_response_plot(result: IdentifyResult, path: Path, title: str) -> None:
     ax_g.loglog(f, [p.gain for p in pts], "o", color="C1", label="measured (sine dwells)")
     ax_g.set_ylabel("gain |V / V_c|")
     ax_p.semilogx(ff, np.degrees(np.angle(g)), "--", color="C0", label="identified speed model")
-    if len(pts) >= 3:  # what uavform tune closes its loop through (tuning.speed_resonance)
-        fit = fit_resonance(result.profile.speed, pts)
+    fit = speed_resonance(result.profile.speed, pts)  # what uavform tune closes its loop through
+    if fit is not None:
         gr = g * resonance_response(ff, fit.freq_rad_s, fit.damping, fit.delay_s)
         label = (
             f"× fitted resonance {fit.freq_rad_s / (2.0 * math.pi):.2f} Hz, ζ {fit.damping:.2f}, "
