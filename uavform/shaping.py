@@ -7,13 +7,14 @@ changes at no more than a m/s² can only follow a turn rate that changes at no m
 a / d rad/s².  So the leader's commanded turn rate slews toward its schedule at
 ``max_turn_accel_rad_s2`` and its speed at ``max_speed_accel_mps2`` (0: a step, as the
 thesis' scenarios fly).  ``for_followers`` derives the turn-rate slew from the widest slot
-of the leader's followers.  Pure.
+of the leader's followers; :func:`shaped_plan` is what the leader will send next, which it
+publishes for followers that plan with its inputs (the MPC family, §5.3).  Pure.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from uavform.errors import InvalidValueError
@@ -78,3 +79,21 @@ def shape(
     )
     v = _toward(previous.speed_mps, target.speed_mps, settings.max_speed_accel_mps2 * dt_s)
     return HoldCommand(v, w, target.alt_m)
+
+
+def shaped_plan(
+    current: HoldCommand,
+    targets: Sequence[tuple[float, float]],
+    settings: ShapingSettings,
+    dt_s: float,
+) -> tuple[tuple[float, float], ...]:
+    """The (V, ω) a shaped vehicle sends from this period on: ``current`` (this period's
+    command), then each of ``targets`` (its schedule's (V, ω) at the following periods)
+    reached through :func:`shape` from the one before — the commands it will send, exactly,
+    while its schedule holds."""
+    out = [(current.speed_mps, current.turn_rate_rad_s)]
+    cmd = current
+    for v, w in targets:
+        cmd = shape(cmd, HoldCommand(v, w, cmd.alt_m), settings, dt_s)
+        out.append((cmd.speed_mps, cmd.turn_rate_rad_s))
+    return tuple(out)

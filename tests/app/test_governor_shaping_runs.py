@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from itertools import pairwise
 
+import numpy as np
 import pytest
 
 from uavform.app import config
+from uavform.app.plans import PlanBoard
 from uavform.app.runner import run
 
 CFG = config.resolve("thesis/ch4_c2_turns")
@@ -51,3 +53,38 @@ def test_shaping_on_a_follower_and_a_governor_on_offsets_are_refused():
     with pytest.raises(config.ConfigError) as err:
         config.scenario_from_dict(data)
     assert err.value.field == "formation.wing.controller.governor.max_range_error_m"
+
+
+def test_a_shaped_leader_publishes_the_commands_it_will_send(monkeypatch):
+    """A scripted leader whose turns are shaped, with DMPC followers (they plan with its
+    inputs, §5.3): the plan they see at each tick is the commands the leader then sends —
+    its slewed turn rate, not the schedule's step (which they were given before)."""
+    data = config.load_dict(config.resolve("fleet/ugv_triangle6"))
+    data["scenario"]["duration_s"] = 8.0
+    data["vehicles"][0]["shaping"] = {"max_turn_accel_rad_s2": 0.05}
+    data["vehicles"][0]["schedule"] = [
+        {"t_s": 0.0, "speed_mps": 20.0, "turn_rate_rad_s": 0.0},
+        {"t_s": 3.0, "speed_mps": 20.0, "turn_rate_rad_s": 0.15},
+        {"t_s": 6.0, "speed_mps": 20.0, "turn_rate_rad_s": 0.0},
+    ]
+    seen: dict[int, tuple] = {}
+    original = PlanBoard.plan_for
+
+    def spy(self, leader, t_s, dt_s):
+        got = original(self, leader, t_s, dt_s)
+        if leader == "1":
+            seen.setdefault(round(t_s / 0.1), got)
+        return got
+
+    monkeypatch.setattr(PlanBoard, "plan_for", spy)
+    sent = [(r[8], r[9]) for r in run(config.scenario_from_dict(data)).rows if r[1] == "1"]
+    assert seen.keys() >= set(range(1, 81))
+    for k, (inputs, spacing) in seen.items():
+        if k == 0:  # nothing published yet: the schedule
+            continue
+        assert spacing == 0.1
+        n = min(len(inputs), len(sent) - k)
+        np.testing.assert_allclose(np.array(inputs[:n]), np.array(sent[k : k + n]), atol=1e-12)
+    # before the turn the plan already shows the ramp: 0.005 rad/s more each period
+    ramp = [w for _, w in seen[25][0][4:8]]  # ticks 29-32: the turn starts at 3.0 s
+    assert ramp == pytest.approx([0.0, 0.005, 0.01, 0.015])

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from uavform.errors import InvalidValueError
-from uavform.shaping import ShapingSettings, lateral_offset_m, shape
+from uavform.shaping import ShapingSettings, lateral_offset_m, shape, shaped_plan
 from uavform.types import FormationSetpoint, HoldCommand, LeaderFrameOffset
 
 DT = 0.05
@@ -53,3 +53,20 @@ def test_negative_limits_are_refused():
     with pytest.raises(InvalidValueError) as err:
         ShapingSettings(max_speed_accel_mps2=-1.0)
     assert err.value.field == "max_speed_accel_mps2"
+
+
+def test_the_shaped_plan_is_the_commands_shape_sends():
+    """shaped_plan from a command and the schedule's targets is the sequence shape() gives
+    period by period, and starts with the command itself."""
+    s = ShapingSettings(max_turn_accel_rad_s2=0.02, max_speed_accel_mps2=0.5)
+    now = HoldCommand(20.0, 0.01, 100.0)
+    targets = [(20.0, 0.01)] * 3 + [(21.0, 0.1)] * 60 + [(21.0, -0.05)] * 20
+    plan = shaped_plan(now, targets, s, DT)
+    assert plan[0] == (20.0, 0.01) and len(plan) == 1 + len(targets)
+    cmd = now
+    for (v, w), got in zip(targets, plan[1:], strict=True):
+        cmd = shape(cmd, HoldCommand(v, w, 100.0), s, DT)
+        assert got == (cmd.speed_mps, cmd.turn_rate_rad_s)
+    assert plan[4][1] == pytest.approx(0.01 + 0.02 * DT)  # the step slewed, not taken
+    assert plan[-1][0] == 21.0  # 1 m/s at 0.5 m/s² reached within the 60 periods
+    assert plan[-1][1] == pytest.approx(plan[-21][1] - 20 * 0.02 * DT)  # turning back

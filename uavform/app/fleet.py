@@ -26,12 +26,14 @@ from typing import Any, Protocol
 
 from uavform.app.agent import FollowerAgent
 from uavform.app.agent_stats import leader_row
-from uavform.app.plans import PlanBoard, setpoint_at
+from uavform.app.plans import PLAN_LENGTH, PlanBoard, schedule_plan, setpoint_at
 from uavform.app.signals import hold_interrupts, release_interrupts
 from uavform.autopilot import HoldingAutopilot
+from uavform.controllers import registry
+from uavform.controllers.base import LeaderPlan
 from uavform.errors import InvalidValueError, LinkError
-from uavform.scenario import Scenario
-from uavform.shaping import shape
+from uavform.scenario import FollowerSpec, Scenario
+from uavform.shaping import shape, shaped_plan
 from uavform.supervision import LinkSample
 from uavform.types import FormationSetpoint, HoldCommand, Saturation, VehicleState
 
@@ -131,6 +133,9 @@ def run_fleet(
     }
     shaping = {vid: sh for vid, sh in shaping.items() if sh.enabled}
     shaped = dict(commands)
+    #: the shaped vehicles that publish the commands they will send: those with a follower
+    #: that plans with its leader's inputs (its schedule would tell it the unshaped steps)
+    publish_plan = {f.leader for f in scenario.followers if f.leader in shaping and _reads_plan(f)}
     next_segment = dict.fromkeys(scripted, 0)
     order = [v for v in scenario.graph.topological_order() if own is None or v in own]
     #: lost-leader id -> the follower configured to take its place (uavform.supervision)
@@ -186,6 +191,9 @@ def run_fleet(
                 cmd = commands[vid]
                 if vid in shaping:
                     cmd = shaped[vid] = shape(shaped[vid], cmd, shaping[vid], dt)
+                    if vid in publish_plan:
+                        targets = schedule_plan(schedule, t + dt, dt, PLAN_LENGTH - 1)
+                        board.publish(vid, t, dt, shaped_plan(cmd, targets, shaping[vid], dt))
                 sat = _send(vid, veh, cmd)
                 emit(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
                 continue
@@ -220,6 +228,12 @@ def run_fleet(
     if progress is not None:
         progress(1.0)
     return fleet
+
+
+def _reads_plan(f: FollowerSpec) -> bool:
+    """Whether ``f``'s controller (or its fallback) takes its leader's planned inputs."""
+    specs = (f.controller, f.fallback) if f.fallback is not None else (f.controller,)
+    return any(registry.lookup(c.type)[0].leader_input is LeaderPlan for c in specs)
 
 
 __all__ = ["FleetClock", "FleetRun", "Row", "initial_command", "run_fleet"]

@@ -3,8 +3,9 @@
 A scripted vehicle flies a schedule of segments (:func:`segment_at`); a follower's set point
 may change at run time (:func:`setpoint_at`, §7.3.1); the MPC leaders publish the input
 sequences they plan (§5.3 step 2(d)) on a :class:`PlanBoard`, scripted leaders their
-schedule sampled (:func:`schedule_plan`).  Split from :mod:`uavform.app.agent`, which
-re-exports these names.
+schedule sampled (:func:`schedule_plan`) — or, when their manoeuvres are shaped
+(uavform.shaping), the commands they will send (:func:`uavform.shaping.shaped_plan`).
+Split from :mod:`uavform.app.agent`, which re-exports these names.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from uavform.scenario import FollowerSpec, ScheduleSegment
 from uavform.types import FormationSetpoint, LeaderFrameOffset
 
 Plan = tuple[tuple[float, float], ...]
+#: the inputs of a scripted vehicle's plan (its schedule sampled, or its shaped commands)
+PLAN_LENGTH = 64
 
 
 def segment_at(schedule: tuple[ScheduleSegment, ...], t_s: float) -> ScheduleSegment | None:
@@ -65,14 +68,16 @@ class PlanBoard:
             self.pending.clear()
 
     def plan_for(self, leader: str, t_s: float, dt_s: float) -> tuple[Plan, float]:
-        """(inputs from ``t_s`` on, spacing) of a leader's plan as a follower sees it."""
-        if leader in self.schedules:
-            return schedule_plan(self.schedules[leader], t_s, dt_s, 64), dt_s
+        """(inputs from ``t_s`` on, spacing) of a leader's plan as a follower sees it: the
+        plan it published (an MPC's, or a shaped scripted vehicle's commands), else its
+        schedule sampled."""
         if leader in self.plans:
             start, pdt, inputs = self.plans[leader]
             drop = max(0, math.floor((t_s - start) / pdt + 1e-9))
             return inputs[drop:], pdt
+        if leader in self.schedules:
+            return schedule_plan(self.schedules[leader], t_s, dt_s, PLAN_LENGTH), dt_s
         return (), dt_s
 
 
-__all__ = ["Plan", "PlanBoard", "schedule_plan", "segment_at", "setpoint_at"]
+__all__ = ["PLAN_LENGTH", "Plan", "PlanBoard", "schedule_plan", "segment_at", "setpoint_at"]
