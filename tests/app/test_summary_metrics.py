@@ -9,6 +9,7 @@ import pytest
 
 from uavform.app import config
 from uavform.app.runner import run
+from uavform.oscillation import band_oscillation
 
 CFG = config.resolve("thesis/ch4_c2_turns")
 
@@ -40,3 +41,22 @@ def test_acquisition_time_past_the_end_leaves_no_metrics_and_negative_is_refused
     with pytest.raises(config.ConfigError) as err:
         config.load(CFG, ["scenario.metrics_from_s=-1.0"])
     assert err.value.field == "scenario.metrics_from_s"
+
+
+def test_oscillation_figures_are_those_of_the_logged_speed_and_turn_rate():
+    """summary.json's speed and turn-rate oscillation (uavform.oscillation, from the
+    acquisition time) is band_oscillation of the log's measured columns.  On the first-order
+    model C1's acceptance flight has only its shaped turns' corners in the band (0.07 m/s;
+    real ArduPlane SITL's speed cycle: 0.7-0.9 m/s); the thesis' unshaped step turns put
+    their transients there (C2: 0.5 m/s) — the figure is the band's content, cycle or not."""
+    sc = config.load(config.resolve("flight/arduplane_c1_turns"), ["scenario.duration_s=120"])
+    res = run(sc)
+    wing = res.followers["wing"].as_dict()
+    rows = [r for r in res.rows if r[1] == "wing" and r[0] >= 20.0 - 1e-9]
+    v_rms, v_hz = band_oscillation([r[6] for r in rows], 0.1)
+    w_rms, w_hz = band_oscillation([r[7] for r in rows], 0.1)
+    assert (wing["speed_oscillation_rms_mps"], wing["speed_oscillation_hz"]) == (v_rms, v_hz)
+    assert (wing["turn_oscillation_rms_rad_s"], wing["turn_oscillation_hz"]) == (w_rms, w_hz)
+    assert 0.0 < v_rms < 0.15 and 0.0 < w_rms < 0.01
+    steps = run(config.load(CFG, ["scenario.duration_s=80.0", "scenario.metrics_from_s=20.0"]))
+    assert steps.followers["wing"].as_dict()["speed_oscillation_rms_mps"] > 0.3

@@ -337,7 +337,7 @@ class FollowerAgent:
         e_l = d_l - rng
         e_b = wrap_pi(d_b - brg)
         v, w = cmd.speed_mps, cmd.turn_rate_rad_s
-        self.stats.add(t, rng, e_l, e_b, v, w, dt)
+        self.stats.add(t, rng, e_l, e_b, v, w, dt, st.speed_mps, st.turn_rate_rad_s)
         u1, u2 = res.output.as_tuple()
         events = "|".join(sorted(e.value for e in res.events)) if res.events else ""
         return (

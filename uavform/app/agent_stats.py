@@ -8,11 +8,13 @@ re-exports these names.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from uavform.controllers.base import Event
+from uavform.oscillation import band_oscillation
 from uavform.types import HoldCommand, VehicleState
 
 LOG_COLUMNS = (
@@ -64,6 +66,12 @@ class FollowerSummary:
     rms_bearing_error_rad: float = math.nan
     max_abs_range_error_m: float = math.nan
     max_abs_bearing_error_rad: float = math.nan
+    #: the measured speed's and turn rate's RMS in uavform.oscillation.OSCILLATION_BAND_HZ
+    #: from ``metrics_from_s`` on, and each one's spectral peak (a limit cycle shows here)
+    speed_oscillation_rms_mps: float = math.nan
+    speed_oscillation_hz: float = math.nan
+    turn_oscillation_rms_rad_s: float = math.nan
+    turn_oscillation_hz: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -90,6 +98,9 @@ class FollowerStats:
         "n",
         "sat",
         "settled_from",
+        "speeds",
+        "step_s",
+        "turn_rates",
     )
 
     def __init__(self, metrics_from_s: float = 0.0) -> None:
@@ -112,6 +123,10 @@ class FollowerStats:
         self.m_n = 0
         self.m_lmax = 0.0
         self.m_bmax = 0.0
+        # the measured speed and turn rate from metrics_from_s on, every ``step_s``
+        self.speeds = array("d")
+        self.turn_rates = array("d")
+        self.step_s = math.nan
 
     def count(self, name: str) -> None:
         self.events[name] = self.events.get(name, 0) + 1
@@ -124,10 +139,19 @@ class FollowerStats:
         self.n += 1
 
     def add(
-        self, t: float, range_m: float, e_l: float, e_b: float, v: float, w: float, dt: float
+        self,
+        t: float,
+        range_m: float,
+        e_l: float,
+        e_b: float,
+        v: float,
+        w: float,
+        dt: float,
+        speed_mps: float = math.nan,
+        turn_rate_rad_s: float = math.nan,
     ) -> None:
         """One logged tick: the range and its errors (l, e_l, e_η), the command (V_c, ω_c)
-        in force over ``dt``."""
+        in force over ``dt``, the measured speed and turn rate."""
         self.energy += (v * v + w * w) * dt
         if abs(v) > self.max_v:
             self.max_v = abs(v)
@@ -144,6 +168,9 @@ class FollowerStats:
                 self.m_lmax = ael
             if aeb > self.m_bmax:
                 self.m_bmax = aeb
+            self.speeds.append(speed_mps)
+            self.turn_rates.append(turn_rate_rad_s)
+            self.step_s = dt
         if ael < SETTLE_RANGE_M and aeb < SETTLE_BEARING_RAD:
             if self.settled_from is None:
                 self.settled_from = t
@@ -154,6 +181,8 @@ class FollowerStats:
 
     def summary(self, leader: str, controller: str) -> FollowerSummary:
         m_n = self.m_n
+        sv, fv = self._oscillation(self.speeds)
+        sw, fw = self._oscillation(self.turn_rates)
         return FollowerSummary(
             leader=leader,
             controller=controller,
@@ -171,7 +200,16 @@ class FollowerStats:
             rms_bearing_error_rad=math.sqrt(self.m_b2 / m_n) if m_n else math.nan,
             max_abs_range_error_m=self.m_lmax if m_n else math.nan,
             max_abs_bearing_error_rad=self.m_bmax if m_n else math.nan,
+            speed_oscillation_rms_mps=sv,
+            speed_oscillation_hz=fv,
+            turn_oscillation_rms_rad_s=sw,
+            turn_oscillation_hz=fw,
         )
+
+    def _oscillation(self, samples: array) -> tuple[float, float]:
+        if not samples or not all(math.isfinite(x) for x in samples):
+            return math.nan, math.nan
+        return band_oscillation(samples, self.step_s)
 
 
 def leader_row(
