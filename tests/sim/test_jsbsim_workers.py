@@ -13,7 +13,7 @@ import signal
 import pytest
 
 from bench.bench_jsbsim import chain_data
-from sim.jsbsim import JsbsimVehicle, TrimError
+from sim.jsbsim import JsbsimVehicle, TrimError, worker_process
 from sim.jsbsim import workers as workers_module
 from sim.jsbsim.workers import WorkerError, partition
 from uavform.app import config
@@ -85,7 +85,7 @@ def test_workers_fly_the_same_bits_as_in_process(reference, n, workers):
 def test_sides_that_sleep_on_their_eventfds_fly_the_same(reference, monkeypatch, spin_s):
     """Without polling (a CPU that may reorder stores) or with almost none, every wait
     ends asleep on the eventfd: the same bits, no wake-up lost."""
-    monkeypatch.setattr(workers_module, "SPIN_S", spin_s)  # the forked worker inherits it
+    monkeypatch.setattr(worker_process, "SPIN_S", spin_s)  # the forked worker inherits it
     res = run(chain(3), workers=2)
     assert same(res.rows, reference[3].rows) and same(res.airframe, reference[3].airframe)
     assert no_children_left()
