@@ -144,6 +144,10 @@ def test_acceptance_flight_on_real_arduplane_sitl(tmp_path, name):
     assert wing["metrics_from_s"] == METRICS_FROM_S
     assert wing["rms_range_error_m"] <= 3.0 and wing["max_abs_range_error_m"] <= 10.0
     assert wing["rms_bearing_error_rad"] <= 0.03
+    # the speed limit cycle through TECS's resonance (docs/flight.md) stays bounded:
+    # measured 0.73-0.90 m/s at 0.39-0.55 Hz
+    assert wing["speed_oscillation_rms_mps"] < 1.5
+    print(name, {k: wing[k] for k in wing if k.startswith(("rms_", "max_abs_r", "speed_osc"))})
     with (out / "log.csv").open() as f:
         w = [float(r["cmd_turn_rate_rad_s"]) for r in csv.DictReader(f)
              if r["vehicle"] == "wing" and float(r["t_s"]) >= METRICS_FROM_S]  # fmt: skip
