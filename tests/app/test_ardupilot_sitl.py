@@ -246,6 +246,31 @@ def test_c3_follows_a_turning_rover_on_real_ardurover_sitl(tmp_path):
 @pytest.mark.ardupilot
 @pytest.mark.slow
 @pytest.mark.skipif(not HAVE_BUILD, reason=f"{ENV_BIN} / {ENV_DEFAULTS} not set (no build)")
+def test_c3_holds_a_side_slot_behind_a_turning_rover_on_real_ardurover_sitl(tmp_path):
+    """The rover flight with the follower's slot out to the side (10 m at 5π/4): in the
+    turns its speed must change by ω·l sin η = 1.06 m/s, the outer follower's command up
+    to WP_SPEED's 5 m/s at each right turn's start.  Bounds from two hand-flown runs
+    (docs/flight.md "Not done": RMS e_l 0.37-0.41 m, max 0.96-1.56 m, RMS e_η 0.052 rad;
+    lockstep 0.37 m / 0.71 m / 0.055 rad — C3's own transient at the turns) with ≈ 2× room."""
+    out = tmp_path / "run"
+    side = "formation.follower.setpoint={ range_m = 10.0, bearing_rad = 3.9269908169872414 }"
+    args = ["simulate", str(config.resolve(ROVER_CFG)), "--via", "mavlink", "--speedup", "4",
+            "--out", str(out), "--quiet", "--no-plots", "--set", side]  # fmt: skip
+    for s in _rover_tables():
+        args += ["--set", s]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "complete"
+    f = summary["followers"]["follower"]
+    print("side slot", {k: f[k] for k in f if k.startswith(("rms_", "max_abs_"))})
+    assert f["rms_range_error_m"] <= 0.8 and f["max_abs_range_error_m"] <= 3.0
+    assert f["rms_bearing_error_rad"] <= 0.1
+    assert f["max_abs_cmd_speed_mps"] <= 5.0 and f["max_abs_cmd_turn_rate_rad_s"] <= 1.0
+
+
+@pytest.mark.ardupilot
+@pytest.mark.slow
+@pytest.mark.skipif(not HAVE_BUILD, reason=f"{ENV_BIN} / {ENV_DEFAULTS} not set (no build)")
 def test_real_ardurover_sitl_is_identified(tmp_path, capsys):
     """``uavform identify`` on a real ArduRover SITL (rover.parm): armed and held still in
     GUIDED, then step-tested about 2.5 m/s (no altitude channel) on the vehicle's clock.
