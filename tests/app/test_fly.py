@@ -372,6 +372,40 @@ def test_ugv_fleets_fly_like_lockstep(tmp_path, name):
         assert abs(f["final_bearing_error_rad"] - ref[vid].final_bearing_error_rad) < 0.01, vid
 
 
+SHAPED_TURN = [
+    "vehicles.1.shaping={ max_turn_accel_rad_s2 = 0.05 }",
+    "vehicles.1.schedule=[{ t_s = 0.0, speed_mps = 20.0, turn_rate_rad_s = 0.0 }, "
+    "{ t_s = 3.0, speed_mps = 20.0, turn_rate_rad_s = 0.15 }, "
+    "{ t_s = 9.0, speed_mps = 20.0, turn_rate_rad_s = 0.0 }]",
+]
+
+
+def test_a_shaped_leaders_plan_reaches_its_dmpc_followers_over_zenoh(tmp_path):
+    """The six-UGV triangle with its scripted leader turning, shaped (0.15 rad/s reached at
+    0.05 rad/s²): its agent publishes the commands it will send in its Zenoh states, and
+    the DMPC followers' commands through the turn (2.5-10 s) are lockstep's to an RMS
+    measured at 0.003-0.004 rad/s — where the schedule's steps would have put them 0.024-
+    0.037 rad/s off (lockstep with the schedule as the plan, before the plan was shaped)."""
+    out = tmp_path / "fly"
+    sets = [a for s in SHAPED_TURN for a in ("--set", s)]
+    rc = main(["fly", "fleet/ugv_triangle6", "--clock", "stepped", "--speedup", "10",
+               "--ideal", "--out", str(out), "--no-plots", "--quiet", *sets])  # fmt: skip
+    assert rc == 0
+    ref = run(config.load(config.resolve("fleet/ugv_triangle6"), SHAPED_TURN)).rows
+    with open(out / "log.csv", encoding="utf-8") as fh:
+        flown = list(csv.DictReader(fh))
+    for vid in ("2", "3"):
+        want = {round(r[0], 3): r[9] for r in ref if r[1] == vid and 2.5 <= r[0] <= 10.0}
+        got = {
+            round(float(r["t_s"]), 3): float(r["cmd_turn_rate_rad_s"])
+            for r in flown
+            if r["vehicle"] == vid and round(float(r["t_s"]), 3) in want
+        }
+        assert got.keys() == want.keys()
+        rms = math.sqrt(sum((got[t] - w) ** 2 for t, w in want.items()) / len(want))
+        assert rms < 0.012, (vid, rms)
+
+
 def test_c3_pair_distributed_equals_the_in_process_mavlink_run(tmp_path):
     """§4.4.3 (C3, leader pose only): the fleet of agent processes over Zenoh flies what one
     process flies over MAVLink on the same stepped SITLs — the transport adds nothing
