@@ -1,10 +1,11 @@
 """A signal's oscillation in a frequency band: its RMS there and its spectral peak (issue 8).
 
 A follower on real ArduPlane SITL holds its slot while its airspeed limit-cycles at
-0.4-0.5 Hz (RMS 0.7-0.9 m/s in 0.25-1.5 Hz: TECS's resonance in the speed loop,
-docs/flight.md), and C3's turn command can ring at the airframe's 1 Hz; neither shows in
-the range and bearing errors.  A run's summary reports both bands of the follower's measured
-speed and turn rate from the acquisition time (:data:`OSCILLATION_BAND_HZ`).
+0.4-0.5 Hz (RMS 0.7-0.9 m/s: TECS's resonance in the speed loop, docs/flight.md), its turn
+rate rings at the airframe's 1 Hz, and C3 over-compensating a dead time chatters at 2 Hz
+between its turn limits; none of it shows in the range and bearing errors.  A run's summary
+reports the band of the follower's measured speed and turn rate from the acquisition time
+(:data:`OSCILLATION_BAND_HZ`: from 0.25 Hz to the sampling's Nyquist frequency).
 
 The figure is the band's content, whatever its cause: a leader's step manoeuvre puts its
 follower's transient there as well (the thesis' C2 step turns: 0.5 m/s; the acceptance
@@ -25,8 +26,8 @@ import numpy as np
 from uavform.errors import InvalidValueError
 
 #: the band of the oscillation metrics (Hz): above the formation's manoeuvres and its
-#: 0.2 Hz crossover, through the speed channel's resonance and the airframe's 1 Hz roll
-OSCILLATION_BAND_HZ = (0.25, 1.5)
+#: 0.2 Hz crossover, to the Nyquist frequency (the upper edge is capped there)
+OSCILLATION_BAND_HZ = (0.25, math.inf)
 #: fewest samples for a band figure (shorter: NaN); 20 s at 10 Hz
 MIN_SAMPLES = 200
 

@@ -60,3 +60,18 @@ def test_oscillation_figures_are_those_of_the_logged_speed_and_turn_rate():
     assert 0.0 < v_rms < 0.15 and 0.0 < w_rms < 0.01
     steps = run(config.load(CFG, ["scenario.duration_s=80.0", "scenario.metrics_from_s=20.0"]))
     assert steps.followers["wing"].as_dict()["speed_oscillation_rms_mps"] > 0.3
+
+
+def test_the_turn_oscillation_shows_a_chatter_the_errors_hide():
+    """C3's acceptance flight on the first-order model whose dead time (0.1 s) is shorter
+    than the 0.37 s its predictor compensates: the turn command chatters between its limits
+    at ≈ 2 Hz (measured 0.14 rad/s RMS, 66 % of the updates saturated) while the range and
+    bearing errors still meet their targets (0.72 m, 0.020 rad) — the band to the Nyquist
+    frequency shows it; at the matched dead time the turn rate is quiet (0.005 rad/s)."""
+    cfg = config.resolve("flight/arduplane_c3_turns")
+    fast = run(config.load(cfg, ["vehicles.wing.autopilot.dead_time_s=0.1"]))
+    wing = fast.followers["wing"].as_dict()
+    assert wing["rms_range_error_m"] < 1.0 and wing["rms_bearing_error_rad"] < 0.03
+    assert wing["turn_oscillation_rms_rad_s"] > 0.05 and wing["turn_oscillation_hz"] > 1.5
+    matched = run(config.load(cfg)).followers["wing"].as_dict()
+    assert matched["turn_oscillation_rms_rad_s"] < 0.02
