@@ -35,7 +35,13 @@ from uavform.errors import InvalidValueError, LinkError
 from uavform.scenario import FollowerSpec, Scenario
 from uavform.shaping import shape, shaped_plan
 from uavform.supervision import LinkSample
-from uavform.types import FormationSetpoint, HoldCommand, Saturation, VehicleState
+from uavform.types import (
+    FormationSetpoint,
+    HoldCommand,
+    Saturation,
+    VehicleLimits,
+    VehicleState,
+)
 
 Row = tuple[Any, ...]
 
@@ -193,7 +199,8 @@ def run_fleet(
                     cmd = shaped[vid] = shape(shaped[vid], cmd, shaping[vid], dt)
                     if vid in publish_plan:
                         targets = schedule_plan(schedule, t + dt, dt, PLAN_LENGTH - 1)
-                        board.publish(vid, t, dt, shaped_plan(cmd, targets, shaping[vid], dt))
+                        plan = shaped_plan(cmd, targets, shaping[vid], dt)
+                        board.publish(vid, t, dt, _within(plan, limits[vid], cmd.alt_m))
                 sat = _send(vid, veh, cmd)
                 emit(leader_row(t, vid, st, limits[vid].clamp(cmd)[0], sat.any))
                 continue
@@ -228,6 +235,18 @@ def run_fleet(
     if progress is not None:
         progress(1.0)
     return fleet
+
+
+def _within(
+    plan: tuple[tuple[float, float], ...], limits: VehicleLimits, alt_m: float
+) -> tuple[tuple[float, float], ...]:
+    """``plan`` as the vehicle flies it: each (V, ω) within its limits (the clamp the
+    vehicle applies and the log records)."""
+    out = []
+    for v, w in plan:
+        c = limits.clamp(HoldCommand(v, w, alt_m))[0]
+        out.append((c.speed_mps, c.turn_rate_rad_s))
+    return tuple(out)
 
 
 def _reads_plan(f: FollowerSpec) -> bool:
