@@ -29,7 +29,8 @@ the speed-rate demand — against the speed range, turn-rate limit and TECS rate
 
 Not modelled: saturation (the limits are constraints instead), the reference governor
 (inactive near the slot), the dead-time predictor (``hold.dead_time_s``: the margin is the
-plain loop's, what the loop must tolerate when the prediction is off or wrong), C3's α-β
+plain loop's, what the loop must tolerate when the prediction is off or wrong; the loop with
+it: :mod:`uavform.tuning_predictor`), C3's α-β
 tracker (taken as converged: the leader's rates known).
 """
 

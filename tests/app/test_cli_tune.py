@@ -48,6 +48,14 @@ def test_tune_prints_the_table_and_writes_json_and_plot(tuned_c1) -> None:
     assert turn["delay_margin_s"] >= 2.0 * turn["dead_time_s"]
     assert doc["tuned"]["violations"] == []
     assert doc["tuned"]["dead_time_factor"] >= 2.0
+    # the loop with the predictor (uavform.tuning_predictor): a line per gain set, in the
+    # plant's dead time; the config's gains tolerate 0-0.975 s around its 0.4 s
+    assert any(x.startswith("  hand: with the predictor (d̂ 0.40 s)") for x in lines)
+    assert any(x.startswith("  tuned: with the predictor") for x in lines)
+    hand_p = doc["predictor"]["hand"]
+    assert hand_p["predicted_s"] == pytest.approx(0.4)
+    assert hand_p["low_s"] == 0.0 and 0.9 < hand_p["high_s"] < 1.1
+    assert hand_p["at_identified"]["modulus"] < 1.0
     assert doc["tuned_gains"] == doc["tuned"]["gains"]
     assert set(doc["tuned_gains"]) == {"k1", "k2"}
     assert doc["tuned"]["decay_rate_per_s"] >= doc["hand"]["decay_rate_per_s"]

@@ -299,8 +299,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             result = tuning.tune(problem, points)
         except tuning.InfeasibleGainsError:
             print(table([("hand", tuning.analyse(problem))]))
+            _print_predictor({"hand": predictor_margin_of(problem)})
             raise
         print(table([("hand", result.hand), ("tuned", result.tuned)]))
+        predictor = {
+            "hand": predictor_margin_of(problem),
+            "tuned": predictor_margin_of(tuning.with_gains(problem, result.tuned.gains)),
+        }
+        _print_predictor(predictor)
         assert out.tmp is not None
         doc = {
             **about,
@@ -308,12 +314,53 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             "hand": _analysis_dict(result.hand),
             "tuned": _analysis_dict(result.tuned),
             "tuned_gains": result.tuned.gains,
+            "predictor": {
+                k: None if m is None else dataclasses.asdict(m) for k, m in predictor.items()
+            },
         }
         (out.tmp / TUNE_FILE).write_text(json.dumps(_json_safe(doc), indent=2) + "\n")
         _plot(problem, result, out.tmp / "margins.png", f"{about['scenario']}: {about['profile']}")
         path = out.commit()
     print(f"  written to {path} (fly them: --tuned {path})")
     return EXIT_OK
+
+
+def predictor_margin_of(problem: Any) -> Any:
+    """The loop with its dead-time predictor (uavform.tuning_predictor) against the plant's
+    dead time; None where the mapping predicts nothing or per channel."""
+    from uavform import tuning_predictor
+
+    hold = problem.hold
+    if hold.dead_time_s < 0.5 * problem.control_period_s or hold.speed_dead_time_s > 0.0:
+        return None
+    return tuning_predictor.predictor_margin(problem)
+
+
+def _mode(m: Any) -> str:
+    return f"|z| {m.modulus:.3f} a period, {m.freq_hz:.2f} Hz"
+
+
+def _print_predictor(margins: dict[str, Any]) -> None:
+    """One line per gain set: where the loop with the predictor is stable (module
+    uavform.tuning_predictor), in the plant's dead time (the longer channel's)."""
+    for name, m in margins.items():
+        if m is None:
+            print(f"  {name}: with the predictor: not analysed (no dead time, or one per channel)")
+            continue
+        head = (
+            f"  {name}: with the predictor (d̂ {m.predicted_s:.2f} s), at the identified "
+            f"dead time {max(m.identified_s):.3f} s: {_mode(m.at_identified)}"
+        )
+        if m.low_s is None:
+            print(f"{head} — unstable: a run oscillates at {m.at_identified.freq_hz:.2f} Hz, "
+                  "bounded by the clips")  # fmt: skip
+            continue
+        edges = [f"stable for a plant dead time of {m.low_s:.3f}-{m.high_s:.3f} s"]
+        if m.below is not None:
+            edges.append(f"under {m.low_s:.3f} s it oscillates at {m.below.freq_hz:.2f} Hz")
+        if m.above is not None:
+            edges.append(f"past {m.high_s:.3f} s at {m.above.freq_hz:.2f} Hz")
+        print(f"{head}; " + ", ".join(edges))
 
 
 def tuned_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
