@@ -336,8 +336,15 @@ def predictor_margin_of(problem: Any) -> Any:
     return tuning_predictor.predictor_margin(problem)
 
 
+#: above this the frequency a loop mode names is past what step-fitted channels describe
+FIT_FREQ_HZ = 2.0
+
+
 def _mode(m: Any) -> str:
-    return f"|z| {m.modulus:.3f} a period, {m.freq_hz:.2f} Hz"
+    beyond = " (beyond what step-fitted channels describe: check it in a run)"
+    return f"|z| {m.modulus:.3f} a period, {m.freq_hz:.2f} Hz" + (
+        beyond if not m.stable and m.freq_hz >= FIT_FREQ_HZ else ""
+    )
 
 
 def _print_predictor(margins: dict[str, Any]) -> None:
@@ -352,8 +359,7 @@ def _print_predictor(margins: dict[str, Any]) -> None:
             f"dead time {max(m.identified_s):.3f} s: {_mode(m.at_identified)}"
         )
         if m.low_s is None:
-            print(f"{head} — unstable: a run oscillates at {m.at_identified.freq_hz:.2f} Hz, "
-                  "bounded by the clips")  # fmt: skip
+            print(f"{head} — unstable: a run would oscillate there, bounded by the clips")
             continue
         edges = [f"stable for a plant dead time of {m.low_s:.3f}-{m.high_s:.3f} s"]
         if m.below is not None:
