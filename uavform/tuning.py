@@ -96,6 +96,9 @@ class TuneProblem:
     limits: VehicleLimits
     control_period_s: float
     margin_factor: float = 2.0
+    #: > 0: the gains must also keep the loop with its dead-time predictor stable for a
+    #: plant dead time within the identified ± this (uavform.tuning_predictor); 0 = off
+    predictor_margin_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.controller not in TUNABLE:
@@ -119,7 +122,7 @@ class TuneProblem:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise InvalidValueError(name, v, "a finite number > 0")
-        for name in ("leader_turn_rate_rad_s", "leader_turn_accel_rad_s2"):
+        for name in ("leader_turn_rate_rad_s", "leader_turn_accel_rad_s2", "predictor_margin_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise InvalidValueError(name, v, "a finite number >= 0")
@@ -405,14 +408,15 @@ def tune(problem: TuneProblem, points: int = 11) -> TuneResult:
     :class:`InfeasibleGainsError` naming the constraint if none does."""
     if isinstance(points, bool) or not isinstance(points, int) or points < 2:
         raise InvalidValueError("points", points, "an integer >= 2")
-    hand = analyse(problem)
+    hand = _with_predictor(problem, analyse(problem))
     grid = np.geomspace(*GAIN_RANGE, points)
     seen: dict[tuple[float, float], Analysis] = {}
 
     def evaluate(k1: float, k2: float) -> Analysis:
         key = (round(float(k1), 6), round(float(k2), 6))
         if key not in seen:
-            seen[key] = analyse(with_gains(problem, {"k1": key[0], "k2": key[1]}))
+            p = with_gains(problem, {"k1": key[0], "k2": key[1]})
+            seen[key] = _with_predictor(p, analyse(p))
         return seen[key]
 
     for k1 in grid:
@@ -432,6 +436,19 @@ def tune(problem: TuneProblem, points: int = 11) -> TuneResult:
     return TuneResult(hand, max(ok, key=_rank), len(seen) + 1)
 
 
+def _with_predictor(problem: TuneProblem, a: Analysis) -> Analysis:
+    """``a`` with ``predictor.margin_s`` among its violations when the problem asks for a
+    predictor margin and the loop with the predictor does not keep it (checked only where
+    everything else is met: it is the costliest check)."""
+    if problem.predictor_margin_s <= 0.0 or not a.feasible:
+        return a
+    from uavform import tuning_predictor  # it builds on this module
+
+    if tuning_predictor.stable_over(problem, problem.predictor_margin_s):
+        return a
+    return dataclasses.replace(a, extra=("predictor.margin_s",))
+
+
 def _infeasible(problem: TuneProblem, tried: list[Analysis]) -> InfeasibleGainsError:
     """The error naming a constraint no candidate met, else the one the nearest candidate
     (fewest violations, then largest margin ratio) breaks."""
@@ -448,6 +465,14 @@ def _describe(problem: TuneProblem, name: str, tried: list[Analysis]) -> Infeasi
     where = f"for every K in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]²"
     if name == "stable":
         return InfeasibleGainsError(name, False, f"a stable loop {where}")
+    if name == "predictor.margin_s":
+        m = problem.predictor_margin_s
+        return InfeasibleGainsError(
+            name, m,
+            f"a margin some K in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]² meeting every other "
+            f"constraint keeps (the loop with its predictor stable for the identified dead "
+            f"time ± {m:g} s); none does",
+        )  # fmt: skip
     if name == "dead_time_factor":
         best = max(a.dead_time_factor for a in tried)
         allowed = f">= {f:g} (both channels' dead times × {f:g} at once) {where}"

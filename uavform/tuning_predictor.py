@@ -228,9 +228,7 @@ def predictor_margin(problem: TuneProblem, upper_factor: float = 3.0) -> Predict
     ident = problem.dead_times_s
 
     def mode(d: float) -> LoopMode:
-        shift = d - max(ident)  # both channels moved together from the identified
-        dts = (max(0.0, ident[0] + shift), max(0.0, ident[1] + shift))
-        return dominant_mode(closed_loop_matrix(problem, dts, jac), dt)
+        return dominant_mode(closed_loop_matrix(problem, _shifted(ident, d), jac), dt)
 
     at = dominant_mode(closed_loop_matrix(problem, ident, jac), dt)
     top = max(ident)
@@ -252,6 +250,28 @@ def predictor_margin(problem: TuneProblem, upper_factor: float = 3.0) -> Predict
     return PredictorMargin(n_hat * dt, ident, at, keys[lo], keys[hi], below, above)
 
 
+def stable_over(problem: TuneProblem, margin_s: float) -> bool:
+    """Whether the loop with the predictor is stable for every plant dead time (both
+    channels shifted together) within the identified ± ``margin_s``, tried every
+    :data:`SCAN_STEP` δT and at both ends."""
+    dt = problem.control_period_s
+    jac = agent_jacobian(problem, predicted_steps(problem))
+    ident = problem.dead_times_s
+    top = max(ident)
+    lo, hi = max(0.0, top - margin_s), top + margin_s
+    points = [*np.arange(lo, hi, SCAN_STEP * dt), hi]
+    return all(
+        dominant_mode(closed_loop_matrix(problem, _shifted(ident, float(d)), jac), dt).stable
+        for d in points
+    )
+
+
+def _shifted(identified: tuple[float, float], longest_s: float) -> tuple[float, float]:
+    """Both channels' dead times moved together so that the longer one is ``longest_s``."""
+    shift = longest_s - max(identified)
+    return max(0.0, identified[0] + shift), max(0.0, identified[1] + shift)
+
+
 __all__ = [
     "SCAN_STEP",
     "LoopMode",
@@ -261,5 +281,6 @@ __all__ = [
     "dominant_mode",
     "predicted_steps",
     "predictor_margin",
+    "stable_over",
     "zoh_delay",
 ]

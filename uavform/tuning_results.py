@@ -62,10 +62,13 @@ class Analysis:
     demands: Demands
     decay_rate_per_s: float
     equilibrium_error: tuple[float, float]
+    #: constraints checked beside the linear loop that it breaks (``predictor.margin_s``)
+    extra: tuple[str, ...] = ()
 
     def violations(self) -> tuple[str, ...]:
         """The constraints this analysis breaks, by name (an unstable loop: no demands)."""
         out = [] if self.stable else ["stable"]
+        out += self.extra
         out += [f"{m.channel}.delay_margin_s" for m in self.margins if not m.ok]
         if self.dead_time_factor < self.margin_factor:
             out.append("dead_time_factor")

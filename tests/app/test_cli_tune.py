@@ -71,6 +71,20 @@ def test_tune_prints_the_table_and_writes_json_and_plot(tuned_c1) -> None:
         (["thesis/ch4_c2_turns"], "--profile", "hold.profile"),
         (["flight/arduplane_c1_turns", "--margin-factor", "-1"], "--margin-factor", "> 0"),
         (["flight/arduplane_c1_turns", "--points", "1"], "--points", "[3, 25]"),
+        (["flight/arduplane_c1_turns", "--predictor-margin", "0"], "--predictor-margin", "> 0"),
+        (
+            [
+                "flight/arduplane_c1_turns",
+                "--profile",
+                REAL,
+                "--predictor-margin",
+                "1.0",
+                "--points",
+                "3",
+            ],
+            "predictor.margin_s",
+            "the identified dead time ± 1 s",
+        ),
         (["flight/arduplane_c1_turns", "--profile", "/nonexistent.toml"], "--profile", "readable"),
         (
             [
@@ -95,6 +109,21 @@ def test_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, field, allow
     assert err[0].startswith(f"uavform: error: {field}: ")
     assert allowed in err[0]
     assert not out.exists()
+
+
+def test_a_predictor_margin_keeps_the_loop_with_its_predictor_stable(tmp_path, capsys) -> None:
+    """``--predictor-margin 0.1`` against the real-firmware profile (identified 0.278 s):
+    the tuned gains keep the loop with the predictor stable over 0.178-0.378 s — without it
+    the fastest gains (K 2.1) were stable for 0.225-0.575 s only (docs/tuning.md)."""
+    out = tmp_path / "t"
+    argv = ["tune", "flight/arduplane_c1_turns", "--profile", REAL, "--points", "5",
+            "--predictor-margin", "0.1", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "tune.json").read_text())
+    assert doc["predictor_margin_s"] == 0.1
+    tuned = doc["predictor"]["tuned"]
+    assert tuned["low_s"] <= 0.278 - 0.1 and tuned["high_s"] >= 0.278 + 0.1
+    assert doc["tuned"]["violations"] == []
 
 
 def test_infeasible_prints_the_hand_gains_first(tmp_path, capsys) -> None:

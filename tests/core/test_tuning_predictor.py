@@ -145,3 +145,12 @@ def test_no_predictor_per_channel(tmp_path) -> None:
     with pytest.raises(InvalidValueError) as err:
         tp.predicted_steps(per_channel)
     assert err.value.field == "hold.speed_dead_time_s"
+
+
+def test_stable_over_agrees_with_the_scan(tmp_path) -> None:
+    """``stable_over`` (tune's ``--predictor-margin`` check) against the scan of
+    ``predictor_margin``: C1 (stable 0-0.95 s about 0.4 s) keeps ± 0.4 s, not ± 0.6 s; C3
+    (unstable at its identified dead time) keeps none."""
+    c1 = _problem(tmp_path, "c1")
+    assert tp.stable_over(c1, 0.4) and not tp.stable_over(c1, 0.6)
+    assert not tp.stable_over(_problem(tmp_path, "c3"), 0.05)

@@ -1,8 +1,11 @@
-"""``uavform tune CONFIG [--follower ID] [--profile FILE] [--margin-factor F] [--points N]
-[--out DIR] [--set KEY=VALUE ...] [--quiet]``: the delay margins and peak demands of a
-follower's C1/C2/C3 loop linearised about its slot against a vehicle profile, and the
-fastest gains K that keep delay margin >= F × the identified dead time and the demands
-within the limits (:mod:`uavform.tuning`, docs/tuning.md).  Prints a table, writes
+"""``uavform tune CONFIG [--follower ID] [--profile FILE] [--margin-factor F]
+[--predictor-margin S] [--points N] [--out DIR] [--set KEY=VALUE ...] [--quiet]``: the
+delay margins and peak demands of a follower's C1/C2/C3 loop linearised about its slot
+against a vehicle profile, and the fastest gains K that keep delay margin >= F × the
+identified dead time and the demands within the limits (:mod:`uavform.tuning`,
+docs/tuning.md) — with ``--predictor-margin S`` also the loop with its dead-time predictor
+stable for a real dead time within the identified ± S (:mod:`uavform.tuning_predictor`,
+reported for both gain sets either way).  Prints a table, writes
 ``tune.json`` and ``margins.png`` (the loops' Bode plots) to ``--out``.
 
 ``simulate``/``fly`` ``--tuned DIR|tune.json`` fly those gains (:func:`tuned_overrides`):
@@ -120,6 +123,12 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from uavform.speed_channel import speed_resonance
 
     factor = _float_arg("--margin-factor", args.margin_factor, "a number > 0, e.g. 2.0")
+    given = getattr(args, "predictor_margin", None)
+    pmargin = (
+        0.0
+        if given is None
+        else _float_arg("--predictor-margin", given, "a number of seconds > 0, e.g. 0.1")
+    )
     path = config.resolve(args.config)
     scenario = config.load(path, args.set or ())
     fid = _follower_id(scenario, args.follower)
@@ -160,6 +169,7 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         limits=scenario.vehicle(fid).limits,
         control_period_s=ctl.period_s,
         margin_factor=factor,
+        predictor_margin_s=pmargin,
     )
     about = {
         "config": str(path),
@@ -175,6 +185,7 @@ def build_problem(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         else dataclasses.asdict(res),
         "speed_response_points": len(prof.speed_response),
         "margin_factor": factor,
+        "predictor_margin_s": pmargin,
         "leader_speed_mps": problem.leader_speed_mps,
         "leader_turn_rate_rad_s": turn,
         "leader_turn_accel_rad_s2": accel,
@@ -422,6 +433,11 @@ def add_tune_command(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--margin-factor", default="2.0",
         help="keep each channel's delay margin >= this × its identified dead time (default 2)",
+    )  # fmt: skip
+    t.add_argument(
+        "--predictor-margin", default=None, metavar="S",
+        help="also keep the loop with its dead-time predictor stable for a real dead time "
+        "within the identified ± S seconds (default: reported, not required)",
     )  # fmt: skip
     t.add_argument(
         "--points", default="11",
