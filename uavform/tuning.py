@@ -62,19 +62,20 @@ from uavform.state_space_blocks import (
     delay,
     lag,
 )
-from uavform.tuning_results import Analysis, ChannelMargin, Demands, TuneResult
+from uavform.tuning_results import (
+    CHANNELS,
+    GAIN_RANGE,
+    Analysis,
+    ChannelMargin,
+    Demands,
+    InfeasibleGainsError,
+    TuneResult,
+    infeasible,
+)
 from uavform.types import FormationSetpoint, Pose, VehicleLimits, VehicleState
 
 #: the controllers with gains to tune
 TUNABLE = ("C1", "C2", "C3")
-CHANNELS = ("speed", "turn_rate")
-#: the gain grid of the search: K = diag(k1, k2) on a geometric grid over this range
-GAIN_RANGE = (0.2, 4.0)
-
-
-class InfeasibleGainsError(InvalidValueError):
-    """No gains of the search meet the margin and limit constraints; ``field`` names the
-    constraint (e.g. ``turn_rate.delay_margin_s``), ``value`` the best the search reached."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -432,7 +433,7 @@ def tune(problem: TuneProblem, points: int = 11) -> TuneResult:
                 evaluate(k1 * f1, k2 * f2)
         ok = [a for a in [*seen.values(), hand] if a.feasible]
     if not ok:
-        raise _infeasible(problem, [*seen.values(), hand])
+        raise infeasible([*seen.values(), hand], problem.margin_factor, problem.predictor_margin_s)
     return TuneResult(hand, max(ok, key=_rank), len(seen) + 1)
 
 
@@ -447,50 +448,6 @@ def _with_predictor(problem: TuneProblem, a: Analysis) -> Analysis:
     if tuning_predictor.stable_over(problem, problem.predictor_margin_s):
         return a
     return dataclasses.replace(a, extra=("predictor.margin_s",))
-
-
-def _infeasible(problem: TuneProblem, tried: list[Analysis]) -> InfeasibleGainsError:
-    """The error naming a constraint no candidate met, else the one the nearest candidate
-    (fewest violations, then largest margin ratio) breaks."""
-    names = [v for a in tried for v in a.violations()]
-    for name in dict.fromkeys(names):
-        if all(name in a.violations() for a in tried):
-            return _describe(problem, name, tried)
-    nearest = min(tried, key=lambda a: (len(a.violations()), -a.margin_ratio))
-    return _describe(problem, nearest.violations()[0], [nearest])
-
-
-def _describe(problem: TuneProblem, name: str, tried: list[Analysis]) -> InfeasibleGainsError:
-    f = problem.margin_factor
-    where = f"for every K in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]²"
-    if name == "stable":
-        return InfeasibleGainsError(name, False, f"a stable loop {where}")
-    if name == "predictor.margin_s":
-        m = problem.predictor_margin_s
-        return InfeasibleGainsError(
-            name, m,
-            f"a margin some K in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]² meeting every other "
-            f"constraint keeps (the loop with its predictor stable for the identified dead "
-            f"time ± {m:g} s); none does",
-        )  # fmt: skip
-    if name == "dead_time_factor":
-        best = max(a.dead_time_factor for a in tried)
-        allowed = f">= {f:g} (both channels' dead times × {f:g} at once) {where}"
-        return InfeasibleGainsError(name, round(best, 3), allowed)
-    if name.endswith(".delay_margin_s"):
-        ch = CHANNELS.index(name.split(".")[0])
-        best = max(a.margins[ch].delay_margin_s for a in tried)
-        d = tried[0].margins[ch].dead_time_s
-        allowed = f">= {f * d:.3f} s ({f:g} × the identified dead time {d:.3f} s) {where}"
-        return InfeasibleGainsError(name, round(best, 3), allowed)
-    field = name.split(".")[1]
-    best = min(getattr(a.demands, field) for a in tried)
-    limit = {
-        "speed_change_mps": tried[0].demands.speed_room_mps,
-        "turn_rate_rad_s": tried[0].demands.turn_rate_limit_rad_s,
-        "speed_rate_mps2": tried[0].demands.speed_rate_limit_mps2,
-    }[field]
-    return InfeasibleGainsError(name, round(best, 3), f"<= {limit:.3f} (the limit) {where}")
 
 
 __all__ = [
