@@ -26,6 +26,7 @@ predicted over a longer dead time than the turn channel (``hold.speed_dead_time_
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -98,9 +99,10 @@ def zoh_delay(
     return big_phi, g0, g1, n
 
 
+@functools.lru_cache(maxsize=8)
 def _plant(problem: TuneProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of the plant from (V_c, ω_c) as they reach it to (l, η, γ, V, ω), the
-    leader flying straight."""
+    leader flying straight (assembled once per problem: a scan asks at every dead time)."""
     keep = [b for b in _core_blocks(problem) if b.outputs in (("l", "eta", "gam"), ("V",), ("w",))]
     sys = assemble(keep, ("Vc_d", "wc_d", "wj"), ("l", "eta", "gam", "V", "w"))
     a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
